@@ -59,7 +59,7 @@ pub struct SimOutcome {
     pub rows: Vec<Row>,
     /// Every frame of the control bus, with its end-of-frame time.
     pub control_frames: Vec<TapRecord>,
-    /// The true plant state at every physics step, with its time.
+    /// The true plant state at every published physics step, with its time.
     pub truth: Vec<(Timestamp, PlantState)>,
     /// Figures of merit from the true states at the controller's samples.
     pub summary: Summary,

@@ -48,8 +48,10 @@ use crate::physics::{Plant, Simulator, StepReport};
 pub struct Output<F> {
     /// Frames for the control bus, in order.
     pub frames: Vec<F>,
-    /// Plant states for the plant link, one per physics step taken, in order.
-    pub plant: Vec<PlantState>,
+    /// Plant states for the plant link, each with the node time it belongs to, in order: one
+    /// per published physics step (every [`rig::DriveConfig::plant_state_every`]-th), and the
+    /// last state at shutdown.
+    pub plant: Vec<(Duration, PlantState)>,
 }
 
 impl<F> Default for Output<F> {
@@ -125,6 +127,8 @@ pub struct DriveNode {
     timer_floor: Duration,
     /// The last receive PDO was refused (EMCY 0x8210 sent).
     rpdo_refused: bool,
+    /// The true state is published after every this many physics steps (at least 1).
+    publish_every: u64,
     counters: Counters,
 }
 
@@ -164,6 +168,7 @@ impl DriveNode {
             saturated: false,
             timer_floor: Duration::ZERO,
             rpdo_refused: false,
+            publish_every: u64::from(config.drive.plant_state_every.max(1)),
             counters: Counters::default(),
         }
     }
@@ -268,12 +273,14 @@ impl DriveNode {
         self.timer_floor = self.timer_floor.max(now + Duration::from_nanos(1));
     }
 
-    /// When [`DriveNode::poll`] must next run: the next physics step or slave timer.
+    /// When [`DriveNode::poll`] must next run: the end of the next published physics step or
+    /// the next slave timer.
     ///
     /// Calling later is harmless: every call first replays the steps and timers it missed, in
     /// time order, so the result is the same as if it had been called on time.
     pub fn next_deadline(&self) -> Duration {
-        let step = self.sim.step_end(self.sim.steps() + 1);
+        let every = self.publish_every;
+        let step = self.sim.step_end((self.sim.steps() / every + 1) * every);
         match self.next_timer() {
             Some(timer) => timer.min(step),
             None => step,
@@ -297,7 +304,7 @@ impl DriveNode {
         self.setpoint = 0.0;
         self.input = 0.0;
         self.refresh_process_values();
-        out.plant.push(self.plant_state());
+        out.plant.push((now, self.plant_state()));
         out.frames.push(
             HeartbeatRepr {
                 node: self.setup.catalogue.nodes.drive,
@@ -331,7 +338,10 @@ impl DriveNode {
             let report = self.sim.step(input);
             self.input = input;
             self.after_step(report, out);
-            out.plant.push(self.plant_state());
+            let k = self.sim.steps();
+            if k % self.publish_every == 0 {
+                out.plant.push((self.sim.step_end(k), self.plant_state()));
+            }
         }
     }
 

@@ -15,7 +15,6 @@ use tokio::time::{Instant, sleep_until};
 
 use crate::node::{Counters, DriveNode, Output};
 use crate::od::DriveSetup;
-use crate::physics::Simulator;
 
 /// The highest physics rate the loop accepts, Hz (one step every 10 µs).
 pub const MAX_PHYSICS_RATE_HZ: f64 = 100_000.0;
@@ -123,8 +122,9 @@ pub fn validate(config: &Config) -> Result<(), ConfigError> {
 
 /// Whether the node loop may advance the physics lazily on `plant_link`.
 ///
-/// The plant link carries the true state of every physics step. Stepping on a timer at the
-/// physics rate publishes each state at its own instant; stepping lazily, whenever the node
+/// The plant link carries the true state of every published physics step (every step, or
+/// every `drive.plant_state_every`-th). Stepping on a timer at the publishing rate publishes
+/// each state at its own instant; stepping lazily, whenever the node
 /// wakes for a frame or one of its timers, publishes the steps since the last wake-up in one
 /// burst, each stamped with its own instant ([`Bus::send_at`]). Lazy stepping needs:
 /// - a plant link that honours those stamps (the simulated bus; never SocketCAN, where the
@@ -172,7 +172,8 @@ pub fn control_filters(setup: &DriveSetup) -> Vec<Filter> {
 /// virtual time on the simulated bus), so receive timestamps and timers share one time base.
 /// Both buses must stamp frames with that clock.
 ///
-/// The physics steps on a timer at the physics rate, or lazily where [`lazy_physics`] allows
+/// The physics steps on a timer at the publishing rate (catching up the steps in between), or
+/// lazily where [`lazy_physics`] allows
 /// (the simulated plant link): the trajectory and every published state, with its stamp, are
 /// the same either way.
 ///
@@ -219,28 +220,10 @@ struct Loop<C, P> {
     summary: Summary,
 }
 
-/// When the plant states of one node call belong: `steps` (the last ones the simulator took)
-/// end at `step_end(k)` after `t0`; any state beyond them is published now.
-struct Stamps<'a> {
-    t0: Timestamp,
-    sim: &'a Simulator,
-    steps: usize,
-}
-
-impl Stamps<'_> {
-    /// The instant of the `i`-th of the call's plant states, `None` for now.
-    fn of(&self, i: usize) -> Option<Timestamp> {
-        if i >= self.steps {
-            return None;
-        }
-        let back = u64::try_from(self.steps - i).ok()?;
-        let k = self.sim.steps().checked_sub(back)? + 1;
-        Some(self.t0 + self.sim.step_end(k))
-    }
-}
-
 impl<C: Bus, P: Bus> Loop<C, P> {
-    async fn send(&mut self, out: Output<Frame>, stamps: Stamps<'_>) -> Result<(), RunError> {
+    /// Send a node call's frames, then its plant states: stamped with their own instants
+    /// (`t0` + node time) where the plant link honours stamps, sent now where it does not.
+    async fn send(&mut self, out: Output<Frame>, t0: Timestamp) -> Result<(), RunError> {
         for frame in &out.frames {
             match self.control.send(frame).await {
                 Ok(()) => self.summary.frames_sent += 1,
@@ -258,7 +241,7 @@ impl<C: Bus, P: Bus> Loop<C, P> {
                 }
             }
         }
-        for (i, state) in out.plant.iter().enumerate() {
+        for (at, state) in &out.plant {
             // `embedded_can::Frame::new` keeps `bus::Frame` to classic frames; the plant link
             // is CAN FD.
             let id = embedded_can::StandardId::from(PLANT_STATE_ID);
@@ -266,10 +249,7 @@ impl<C: Bus, P: Bus> Loop<C, P> {
                 self.summary.plant_send_failures += 1;
                 continue;
             };
-            let sent = match stamps.of(i) {
-                Some(at) => self.plant_link.send_at(&frame, at).await,
-                None => self.plant_link.send(&frame).await,
-            };
+            let sent = self.plant_link.send_at(&frame, t0 + *at).await;
             match sent {
                 Ok(()) => self.summary.plant_states_sent += 1,
                 Err(e) if e.is_fatal() => {
@@ -353,11 +333,8 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
     // Run one node call and publish what it produced, each plant state at its step's instant.
     macro_rules! call {
         ($call:expr) => {{
-            let before = node.simulator().steps();
             let out: Output<Frame> = $call;
-            let sim = node.simulator();
-            let steps = usize::try_from(sim.steps() - before).unwrap_or(usize::MAX);
-            io.send(out, Stamps { t0, sim, steps }).await
+            io.send(out, t0).await
         }};
     }
 

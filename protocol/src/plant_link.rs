@@ -1,5 +1,6 @@
 //! The plant link (emulation only, CAN FD on its own bus): the ground-truth state of the
-//! simulated plant, published by the drive emulator at the physics rate.
+//! simulated plant, published by the drive emulator after every physics step (or every N-th,
+//! `drive.plant_state_every`).
 //!
 //! Wire format, one CAN FD frame of 48 bytes on [`PLANT_STATE_ID`], little-endian:
 //!

@@ -63,11 +63,15 @@ pub fn analyse(
     let command = nodes.drive_rpdo1();
     let mut report = CycleReport::default();
     let mut current: Option<Cycle> = None;
-    for record in log
+    // In time order: on vcan, frames sent on two CPUs at once can reach candump in the other
+    // order than their kernel timestamps say; the timestamps tell which cycle a frame is in.
+    let mut records: Vec<_> = log
         .records
         .iter()
         .filter(|r| r.time >= from && r.time < until)
-    {
+        .collect();
+    records.sort_by_key(|r| r.time);
+    for record in records {
         let Some(id) = record.standard_id() else {
             continue;
         };
@@ -171,6 +175,29 @@ mod test {
         assert_eq!(report.missing_command, [2, 4]);
         assert_eq!(report.duplicate_command, [1]);
         assert_eq!(report.max_sync_interval, Duration::from_millis(20));
+    }
+
+    #[test]
+    fn a_frame_belongs_to_the_cycle_its_timestamp_is_in() {
+        // The encoder frame stamped just before SYNC 02 reached candump just after it.
+        let text = "\
+(10.000000) vcan0 080#01
+(10.000300) vcan0 182#00000000
+(10.010000) vcan0 080#02
+(10.009900) vcan0 183#00000000
+(10.010300) vcan0 182#00000000
+(10.010400) vcan0 183#00000000
+";
+        let log = Log::parse(text, true);
+        let report = analyse(
+            &log,
+            &Nodes::default(),
+            240,
+            Duration::from_secs(10),
+            Duration::from_secs(11),
+        );
+        assert_eq!(report.cycles[0].encoder_frames, [1, 1]);
+        assert_eq!(report.cycles[1].encoder_frames, [1, 1]);
     }
 
     #[test]

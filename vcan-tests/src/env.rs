@@ -7,6 +7,20 @@
 
 use std::path::{Path, PathBuf};
 
+/// Set (by `vcan-tests/run`) when the suite runs inside the software-emulated VM.
+pub const IN_VM_VAR: &str = "VCAN_IN_VM";
+
+/// The share of control cycles a test may find incomplete (an encoder frame or the command
+/// later than the next SYNC) inside the VM, where the guest stalls for tens of milliseconds
+/// now and then. Zero elsewhere: on a machine that is not emulated every cycle is complete.
+pub fn incomplete_cycle_share() -> f64 {
+    if std::env::var_os(IN_VM_VAR).is_some() {
+        0.005
+    } else {
+        0.0
+    }
+}
+
 /// Environment variable naming the directory of the rig's binaries.
 pub const BIN_DIR_VAR: &str = "PENDULUM_BIN_DIR";
 

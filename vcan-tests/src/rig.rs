@@ -69,12 +69,67 @@ impl Default for RigSpec {
     }
 }
 
+/// The loop's timing in the configuration a rig runs with, for the tests' bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopTiming {
+    /// The sample period Ts (the SYNC period).
+    pub ts: Duration,
+    /// The drive's RPDO deadline.
+    pub rpdo_timeout: Duration,
+    /// The heartbeat consumer time.
+    pub heartbeat_timeout: Duration,
+}
+
+impl LoopTiming {
+    pub fn of(config: &::rig::Config) -> LoopTiming {
+        let t = &config.timing;
+        LoopTiming {
+            ts: Duration::from_secs_f64(t.sample_period_s),
+            rpdo_timeout: Duration::from_millis(u64::from(t.rpdo_timeout_ms())),
+            heartbeat_timeout: Duration::from_millis(u64::from(t.heartbeat_timeout_ms)),
+        }
+    }
+}
+
+/// The environment variable naming the suite's base profile: a TOML file every configuration
+/// the suite gives the rig is laid over (empty or unset: none). `vcan-tests/run` sets it to
+/// `vcan-tests/vm.toml` in the VM.
+pub const BASE_PROFILE_VAR: &str = "VCAN_RIG_BASE";
+
+/// The configuration a rig runs with: `test` laid over `base` table by table (a key of `test`
+/// replaces the same key of `base`; tables merge).
+///
+/// # Errors
+/// Either text is not TOML.
+pub fn layered_config(base: &str, test: &str) -> Result<String, String> {
+    fn merge(into: &mut toml::Table, over: toml::Table) {
+        for (key, value) in over {
+            match (into.get_mut(&key), value) {
+                (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+                (_, value) => {
+                    into.insert(key, value);
+                }
+            }
+        }
+    }
+    let parse = |what: &str, text: &str| {
+        text.parse::<toml::Table>()
+            .map_err(|e| format!("{what} configuration: {e}"))
+    };
+    let mut table = parse("base", base)?;
+    merge(&mut table, parse("test", test)?);
+    toml::to_string(&table).map_err(|e| e.to_string())
+}
+
 /// A running rig.
 #[derive(Debug)]
 pub struct Rig {
     pub spec: RigSpec,
+    /// The effective configuration of every program (base profile, test configuration,
+    /// defaults).
+    pub config: ::rig::Config,
     dir: PathBuf,
-    config: Option<PathBuf>,
+    config_file: Option<PathBuf>,
     /// candump of the control bus.
     pub control: Candump,
     /// candump of the plant link.
@@ -88,6 +143,8 @@ pub struct Rig {
 /// What a rig left behind once stopped: both logs and every process's exit status.
 #[derive(Debug)]
 pub struct Recording {
+    /// The effective configuration the rig ran with.
+    pub config: ::rig::Config,
     pub control: Log,
     pub plant: Log,
     /// `(process name, exit status)` in the order they ended; a restarted program appears once
@@ -98,6 +155,11 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// The loop's timing the rig ran with.
+    pub fn timing(&self) -> LoopTiming {
+        LoopTiming::of(&self.config)
+    }
+
     /// The exit status of the last run of `name`.
     pub fn exit(&self, name: &str) -> Option<ExitStatus> {
         self.exits
@@ -110,24 +172,31 @@ impl Recording {
 
 impl Rig {
     /// Start recording both buses; no program runs yet.
+    ///
+    /// # Panics
+    /// The base profile cannot be read, or the configuration is not one the programs accept.
     pub fn new(dir: &TestDir, spec: RigSpec) -> Rig {
         for program in ALL {
             bin(program);
         }
-        let base = std::env::var("VCAN_RIG_BASE")
-            .unwrap_or_default()
-            .replace("\\n", "\n");
-        let config = match (&spec.config, base.is_empty()) {
-            (Some(text), _) => Some(dir.write("rig.toml", &format!("{base}\n{text}"))),
-            (None, false) => Some(dir.write("rig.toml", &base)),
-            (None, true) => None,
+        let base = match std::env::var_os(BASE_PROFILE_VAR) {
+            Some(path) if !path.is_empty() => std::fs::read_to_string(&path)
+                .unwrap_or_else(|e| panic!("{BASE_PROFILE_VAR}={}: {e}", path.to_string_lossy())),
+            _ => String::new(),
         };
+        let text = layered_config(&base, spec.config.as_deref().unwrap_or(""))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let config = ::rig::Config::from_toml_str(&text)
+            .unwrap_or_else(|e| panic!("the rig's configuration: {e}\n{text}"));
+        let config_file =
+            (spec.config.is_some() || !base.is_empty()).then(|| dir.write("rig.toml", &text));
         let control = Candump::start(dir.path(), &spec.control);
         let plant = Candump::start(dir.path(), &spec.plant_link);
         Rig {
             spec,
-            dir: dir.path().to_owned(),
             config,
+            dir: dir.path().to_owned(),
+            config_file,
             control,
             plant,
             procs: BTreeMap::new(),
@@ -156,7 +225,7 @@ impl Rig {
                 command.args(["--plant-link", &self.spec.plant_link]);
             }
         }
-        if let Some(config) = &self.config {
+        if let Some(config) = &self.config_file {
             command.arg("--config").arg(config);
         }
         if !self.spec.env.iter().any(|(k, _)| k == "RUST_LOG") {
@@ -299,6 +368,11 @@ impl Rig {
         log
     }
 
+    /// The loop's timing the rig runs with.
+    pub fn timing(&self) -> LoopTiming {
+        LoopTiming::of(&self.config)
+    }
+
     /// Wait (on the control-bus log) for `what`, at most `timeout`.
     pub fn wait_for(
         &mut self,
@@ -329,8 +403,14 @@ impl Rig {
                 format!("{}{}", proc.stderr_text(), proc.stdout_text()),
             );
         }
-        let Rig { control, plant, .. } = self;
+        let Rig {
+            control,
+            plant,
+            config,
+            ..
+        } = self;
         Recording {
+            config,
             control: control.stop(),
             plant: plant.stop(),
             exits,
@@ -380,4 +460,35 @@ pub fn enabled_at(log: &Log, nodes: &Nodes) -> Option<Duration> {
     log.with_id(nodes.drive_tpdo1())
         .find(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
         .map(|r| r.time)
+}
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn the_test_configuration_is_laid_over_the_base_table_by_table() {
+        let base = "[timing]\nsample_period_s = 0.02\nheartbeat_period_ms = 50\n[drive]\nplant_state_every = 10\n";
+        let test = "[timing]\nheartbeat_period_ms = 200\n[scenario]\nsteps = []\n";
+        let text = layered_config(base, test).unwrap();
+        let config = ::rig::Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(config.timing.sample_period_s, 0.02, "kept from the base");
+        assert_eq!(
+            config.timing.heartbeat_period_ms, 200,
+            "the test's value wins"
+        );
+        assert_eq!(config.drive.plant_state_every, 10);
+        assert!(config.scenario.steps.is_empty());
+        assert!(layered_config("[timing", "").is_err());
+        assert!(layered_config("", "x = ").is_err());
+    }
+
+    #[test]
+    fn the_vm_profile_is_a_rig_configuration() {
+        let text = include_str!("../vm.toml");
+        let config = ::rig::Config::from_toml_str(text).unwrap_or_else(|e| panic!("{e}"));
+        assert!(config.drive.plant_state_every > 1);
+        let timing = LoopTiming::of(&config);
+        assert!(timing.rpdo_timeout >= 3 * timing.ts);
+    }
 }

@@ -247,6 +247,11 @@ pub struct DriveConfig {
     pub mode: DriveMode,
     /// Physics integration rate (fixed-step RK4), in Hz.
     pub physics_rate_hz: f64,
+    /// The true state goes out on the plant link after every this many physics steps (1 =
+    /// every step). On SocketCAN the drive wakes at that rate rather than at the physics rate;
+    /// a slow machine (a software-emulated VM) keeps up with 5 or 10. The encoders extrapolate
+    /// the latest state to their sampling instant either way.
+    pub plant_state_every: u32,
     /// Constant velocity bias added to the servo command, in m/s (document 000's offset).
     pub velocity_bias_m_s: f64,
     /// True servo gain over the nominal one (1.3 = the servo is 30 % stronger than designed).
@@ -262,6 +267,7 @@ impl Default for DriveConfig {
         DriveConfig {
             mode: DriveMode::CyclicSynchronousVelocity,
             physics_rate_hz: 1000.0,
+            plant_state_every: 1,
             velocity_bias_m_s: 0.0,
             servo_gain_factor: 1.0,
             quick_stop_decel_m_s2: 20.0,
@@ -721,6 +727,14 @@ impl Config {
             self.drive.physics_rate_hz,
             t.sample_period_s
         );
+        let every = f64::from(self.drive.plant_state_every);
+        ensure!(
+            self.drive.plant_state_every >= 1
+                && every <= self.drive.physics_rate_hz * t.sample_period_s,
+            "drive.plant_state_every = {}: must be from 1 to the physics steps in a sample period ({})",
+            self.drive.plant_state_every,
+            (self.drive.physics_rate_hz * t.sample_period_s).floor()
+        );
         for (name, v) in [
             (
                 "encoders.cart_noise_counts",
@@ -800,6 +814,20 @@ mod test {
     fn shipped_default_file_is_the_default() {
         let parsed = Config::from_toml_str(DEFAULT_TOML).unwrap();
         assert_eq!(parsed, Config::default());
+    }
+
+    #[test]
+    fn plant_state_every_is_between_one_and_a_sample_period_of_steps() {
+        let with =
+            |every: u32| Config::from_toml_str(&format!("[drive]\nplant_state_every = {every}\n"));
+        assert_eq!(with(10).unwrap().drive.plant_state_every, 10);
+        for bad in [0, 11] {
+            let err = with(bad).unwrap_err();
+            assert!(
+                err.0.contains(&format!("drive.plant_state_every = {bad}")),
+                "{err}"
+            );
+        }
     }
 
     #[test]

@@ -66,7 +66,8 @@ impl Bench {
 
     fn collect(&mut self, out: Output<TestFrame>) -> Vec<TestFrame> {
         self.sent.extend(out.frames.iter().map(|f| (self.now, *f)));
-        self.plant.extend(out.plant);
+        self.plant
+            .extend(out.plant.into_iter().map(|(_, state)| state));
         out.frames
     }
 
@@ -684,7 +685,8 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     let config = rig::Config::default();
     let mut regular = Bench::new(&config);
     let mut late = DriveNode::new(&config);
-    let mut late_plant: Vec<PlantState> = late.boot::<TestFrame>(Duration::ZERO).plant;
+    let states = |out: Output<TestFrame>| out.plant.into_iter().map(|(_, state)| state);
+    let mut late_plant: Vec<PlantState> = states(late.boot::<TestFrame>(Duration::ZERO)).collect();
     let script: Vec<(u64, u16, Vec<u8>)> = {
         let mut s = vec![(5, NMT, vec![0x01, 0x01])];
         s.push((6, RPDO1, vec![0x06, 0, 0, 0, 0, 0]));
@@ -703,10 +705,10 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
         regular.run_until(ms(*t));
         regular.send(*id, data);
         let out = late.handle_frame::<TestFrame>(ms(*t), &frame(*id, data));
-        late_plant.extend(out.plant);
+        late_plant.extend(states(out));
     }
     regular.run_until(ms(600));
-    late_plant.extend(late.poll::<TestFrame>(ms(600)).plant);
+    late_plant.extend(states(late.poll::<TestFrame>(ms(600))));
     assert_eq!(regular.plant.len(), 600);
     assert_eq!(late_plant.len(), 600);
     let first_difference = regular
@@ -721,6 +723,49 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
         first_difference.map(|i| (regular.plant[i], late_plant[i]))
     );
     assert!(regular.last().position[0].abs() > 1e-4, "the cart moved");
+}
+
+#[test]
+fn plant_states_are_published_every_nth_step_on_the_same_trajectory() {
+    let every_step = rig::Config::default();
+    let mut fifth = rig::Config::default();
+    fifth.drive.plant_state_every = 5;
+    let mut all = DriveNode::new(&every_step);
+    let mut some = DriveNode::new(&fifth);
+    let mut published_all = Vec::new();
+    let mut published_some = Vec::new();
+    let _ = all.boot::<TestFrame>(Duration::ZERO);
+    let _ = some.boot::<TestFrame>(Duration::ZERO);
+    // The decimated drive wakes at its own deadlines only: every fifth step, or a timer.
+    let mut wake_ups = 0;
+    while some.next_deadline() <= ms(200) {
+        let t = some.next_deadline();
+        published_some.extend(some.poll::<TestFrame>(t).plant);
+        wake_ups += 1;
+    }
+    while all.next_deadline() <= ms(200) {
+        let t = all.next_deadline();
+        published_all.extend(all.poll::<TestFrame>(t).plant);
+    }
+    assert_eq!(published_all.len(), 200);
+    assert_eq!(published_some.len(), 40);
+    assert!(
+        wake_ups <= 40 + 2,
+        "{wake_ups} wake-ups for 40 states (+ heartbeats)"
+    );
+    for (at, state) in &published_some {
+        assert_eq!(
+            at.as_nanos() % 5_000_000,
+            0,
+            "stamped at a fifth step: {at:?}"
+        );
+        let k = usize::try_from(at.as_millis()).unwrap() - 1;
+        assert_eq!(
+            published_all[k],
+            (*at, *state),
+            "the same state as step {k}"
+        );
+    }
 }
 
 #[test]
@@ -832,7 +877,7 @@ fn shutdown_stops_the_axis_and_says_so() {
     let last = out.frames.last().unwrap();
     assert_eq!(id_of(last), HEARTBEAT);
     assert_eq!(last.data(), &[0x04]);
-    assert_eq!(out.plant.last().unwrap().command, 0.0);
+    assert_eq!(out.plant.last().unwrap().1.command, 0.0);
 }
 
 mod properties {

@@ -10,12 +10,8 @@ use vcan_tests::canopen::{
 use vcan_tests::configs;
 use vcan_tests::rig::{self, ALL, CONTROLLER, DRIVE, ENCODERS, Rig, RigSpec};
 
-use crate::util::{TS, around, assert_exit, secs, tail};
+use crate::util::{around, assert_exit, secs, tail};
 
-/// The drive's RPDO deadline in the default configuration: 3 sample periods.
-const RPDO_TIMEOUT: Duration = Duration::from_millis(30);
-/// The heartbeat consumer time of the default configuration.
-const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(350);
 /// What the VM's loose scheduling may add to a deadline measured on kernel timestamps.
 const VM_SLACK: Duration = Duration::from_millis(100);
 
@@ -58,6 +54,8 @@ vcan_test!(
         rig.kill9(CONTROLLER);
         rig.hold(Duration::from_secs(2), &[DRIVE, ENCODERS]);
         let recording = rig.stop();
+        let timing = recording.timing();
+        let ts = timing.ts;
         let control = &recording.control;
 
         let last_command = control
@@ -65,7 +63,7 @@ vcan_test!(
             .last()
             .expect("a command")
             .time;
-        let deadline = last_command + RPDO_TIMEOUT + 2 * TS;
+        let deadline = last_command + timing.rpdo_timeout + 2 * ts;
         let states = truth(&recording.plant);
         let at_kill = states
             .iter()
@@ -115,7 +113,7 @@ vcan_test!(
         }
         let rest = after
             .iter()
-            .find(|t| t.time >= deadline + VM_SLACK + 10 * TS)
+            .find(|t| t.time >= deadline + VM_SLACK + 10 * ts)
             .expect("plant state 100 ms after the deadline");
         assert!(
             rest.cart_velocity_m_s().abs() < 0.001,
@@ -126,7 +124,7 @@ vcan_test!(
         // Any drive TPDO after the deadline reports velocity actual 0.
         for record in control
             .with_id(nodes.drive_tpdo1())
-            .filter(|r| r.time > deadline + VM_SLACK + 10 * TS)
+            .filter(|r| r.time > deadline + VM_SLACK + 10 * ts)
         {
             let status = DriveStatus::decode(record).expect("a TPDO1");
             assert!(
@@ -151,6 +149,8 @@ vcan_test!(
         rig.hold(Duration::from_secs(1), &[DRIVE]);
         let controller_alive = rig.is_running(CONTROLLER);
         let recording = rig.stop();
+        let timing = recording.timing();
+        let ts = timing.ts;
         let control = &recording.control;
 
         let last_encoder = nodes
@@ -167,16 +167,16 @@ vcan_test!(
             .filter(|r| r.time > last_encoder)
             .map(|r| r.time)
             .collect();
-        let (stop, quick_stop) = safe_stop_after(control, &nodes, last_encoder - 20 * TS)
+        let (stop, quick_stop) = safe_stop_after(control, &nodes, last_encoder - 20 * ts)
             .unwrap_or_else(|| {
                 panic!(
                     "no safe stop (target 0 to the end) after the encoders died\n{}",
-                    around(control, last_encoder, 5 * TS)
+                    around(control, last_encoder, 5 * ts)
                 )
             });
         let bound = syncs
             .get(2)
-            .map_or(last_encoder + 3 * TS, |&third| third + TS);
+            .map_or(last_encoder + 3 * ts, |&third| third + ts);
         eprintln!(
             "[faults] safe stop {:.1} ms after the last encoder frame ({} SYNCs after it)",
             secs(last_encoder, stop) * 1e3,
@@ -198,7 +198,7 @@ vcan_test!(
             stop <= bound + VM_SLACK,
             "safe stop {:.1} ms after the last encoder frame, later than 3 periods\n{}",
             secs(last_encoder, stop) * 1e3,
-            around(control, last_encoder, 6 * TS)
+            around(control, last_encoder, 6 * ts)
         );
         let drive_left_enabled = control
             .with_id(nodes.drive_tpdo1())
@@ -233,6 +233,8 @@ vcan_test!(
         rig.kill9(DRIVE);
         let status = rig.wait_exit(CONTROLLER, Duration::from_secs(10));
         let recording = rig.stop();
+        let timing = recording.timing();
+        let ts = timing.ts;
         let control = &recording.control;
         let output = &recording.outputs[CONTROLLER];
 
@@ -258,10 +260,11 @@ vcan_test!(
             secs(last_beat, last_sync) * 1e3
         );
         assert!(
-            last_sync <= last_beat + HEARTBEAT_TIMEOUT + 3 * TS + VM_SLACK,
+            last_sync <= last_beat + timing.heartbeat_timeout + 3 * ts + VM_SLACK,
             "controller still cycling {:.0} ms after the drive's last heartbeat (consumer time \
-         {HEARTBEAT_TIMEOUT:?})",
-            secs(last_beat, last_sync) * 1e3
+         {:?})",
+            secs(last_beat, last_sync) * 1e3,
+            timing.heartbeat_timeout
         );
         assert_exit(&recording, ENCODERS, 0);
     }
@@ -297,6 +300,8 @@ vcan_test!(
         let status = rig.wait_exit(CONTROLLER, Duration::from_secs(10));
         rig.hold(Duration::from_secs(1), &[DRIVE, ENCODERS]);
         let recording = rig.stop();
+        let timing = recording.timing();
+        let ts = timing.ts;
         let control = &recording.control;
         let output = recording.outputs[CONTROLLER].to_ascii_lowercase();
 
@@ -325,7 +330,7 @@ vcan_test!(
             .time;
         for record in control
             .with_id(nodes.drive_rpdo1())
-            .filter(|r| r.time > booted + 2 * TS)
+            .filter(|r| r.time > booted + 2 * ts)
         {
             let command = DriveCommand::decode(record).expect("a command");
             assert!(

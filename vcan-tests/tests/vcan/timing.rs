@@ -8,11 +8,11 @@ use std::time::Duration;
 
 use vcan_tests::canopen::SYNC;
 use vcan_tests::cycles;
-use vcan_tests::env::bin;
+use vcan_tests::env::{bin, incomplete_cycle_share};
 use vcan_tests::process::run_ok;
 use vcan_tests::rig::{self, ALL, Rig, RigSpec};
 
-use crate::util::{TS, around, assert_exit};
+use crate::util::{around, assert_exit};
 
 const RUN: Duration = Duration::from_secs(15);
 
@@ -75,6 +75,7 @@ vcan_test!(
         let stopped_at = rig::wall_now();
         let log_path = rig.control.path().to_owned();
         let recording = rig.stop();
+        let ts = recording.timing().ts;
         let log = &recording.control;
 
         // Our own reading of the log: from the first cycle in which both encoders answer (the nodes
@@ -85,7 +86,7 @@ vcan_test!(
             .find(|c| c.has_both_encoders())
             .expect("a cycle with both encoder frames")
             .sync_time;
-        let report = cycles::analyse(log, &nodes, 240, first, stopped_at.saturating_sub(TS));
+        let report = cycles::analyse(log, &nodes, 240, first, stopped_at.saturating_sub(ts));
         let n = report.cycles.len();
         eprintln!(
             "[timing] {n} cycles, {} lost SYNC, {} missing encoder, {} missing command, {} duplicate, \
@@ -97,27 +98,30 @@ vcan_test!(
             report.max_sync_interval
         );
         assert!(
-            n as f64 >= 0.9 * RUN.as_secs_f64() / TS.as_secs_f64(),
+            n as f64 >= 0.9 * RUN.as_secs_f64() / ts.as_secs_f64(),
             "only {n} cycles in {RUN:?}"
         );
         let show = |indices: &[usize]| -> String {
             indices
                 .iter()
                 .take(3)
-                .map(|&i| around(log, report.cycles[i].sync_time, TS))
+                .map(|&i| around(log, report.cycles[i].sync_time, ts))
                 .collect::<Vec<_>>()
                 .join("  ...\n")
         };
         assert_eq!(report.lost_syncs, 0, "SYNC counter gaps");
+        // Every cycle complete; in the emulated VM a stall may cost a few (reported).
+        let allowed = (n as f64 * incomplete_cycle_share()).floor() as usize;
+        eprintln!("[timing] incomplete cycles allowed here: {allowed} of {n}");
         assert!(
-            report.missing_encoder.is_empty(),
-            "{} cycles without both encoder frames, e.g.\n{}",
+            report.missing_encoder.len() <= allowed,
+            "{} cycles without both encoder frames (at most {allowed}), e.g.\n{}",
             report.missing_encoder.len(),
             show(&report.missing_encoder)
         );
         assert!(
-            report.missing_command.is_empty() && report.duplicate_command.is_empty(),
-            "{} cycles without a command, {} with several, e.g.\n{}{}",
+            report.missing_command.len() + report.duplicate_command.len() <= allowed,
+            "{} cycles without a command, {} with several (at most {allowed}), e.g.\n{}{}",
             report.missing_command.len(),
             report.duplicate_command.len(),
             show(&report.missing_command),
@@ -139,8 +143,12 @@ vcan_test!(
             );
             eprintln!("[timing] controller timing: {found:?}");
             // The whole log, boot and shutdown included: a stream may miss the one cycle the
-            // stop cut short, nothing more; a lost SYNC is never allowed.
-            let allowed = if word == "lost" { 0.0 } else { 1.0 };
+            // stop cut short and the VM's stalls, nothing more; a lost SYNC is never allowed.
+            let allowed = if word == "lost" {
+                0.0
+            } else {
+                1.0 + allowed as f64
+            };
             for (path, value) in found {
                 assert!(
                     value <= allowed,

@@ -20,9 +20,6 @@ use std::time::Duration;
 use vcan_tests::candump::{Log, Record};
 use vcan_tests::rig::Recording;
 
-/// The sample period Ts of the default configuration.
-pub const TS: Duration = Duration::from_millis(10);
-
 /// Panic unless program `name` of `recording` exited with `code`.
 pub fn assert_exit(recording: &Recording, name: &str, code: i32) {
     let status: Option<ExitStatus> = recording.exit(name);
