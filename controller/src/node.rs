@@ -313,26 +313,24 @@ pub async fn run<B: Bus>(
                     }
                 }
             },
-            () = &mut timer => {
-                let now = Instant::now();
-                if now >= next_heartbeat {
-                    send!(own_heartbeat.to_frame::<Frame>());
-                    next_heartbeat += heartbeat_period;
-                    if next_heartbeat <= now {
-                        next_heartbeat = now + heartbeat_period;
-                    }
-                }
-                if compute_at.is_some_and(|t| now >= t) {
-                    compute_at = None;
-                    late_cycles += 1;
-                    compute_now = true;
-                }
-                // The deadline of the last cycle passed unnoticed (a late wake-up).
-                if now >= next_sync && compute_at.take().is_some() {
-                    late_cycles += 1;
-                    compute_now = true;
-                }
+            () = &mut timer => {}
+        }
+        // The timers are checked after whichever branch woke the loop: one that wakes late, or
+        // only for frames (a flood), past a deadline still sends the heartbeat, and this
+        // cycle's command before the next SYNC.
+        let now = Instant::now();
+        if now >= next_heartbeat {
+            send!(own_heartbeat.to_frame::<Frame>());
+            next_heartbeat += heartbeat_period;
+            if next_heartbeat <= now {
+                next_heartbeat = now + heartbeat_period;
             }
+        }
+        // The compute deadline passed without both encoders: compute with what there is.
+        if !compute_now && compute_at.is_some_and(|t| now >= t) {
+            compute_at = None;
+            late_cycles += 1;
+            compute_now = true;
         }
         if compute_now {
             let latency = Instant::now().saturating_duration_since(sync_sent_at);
