@@ -339,6 +339,10 @@ impl ObjectDictionary for DriveDictionary {
     fn reset(&mut self, scope: Reset) {
         self.table.reset(scope);
     }
+
+    fn communication_generation(&self) -> u64 {
+        self.table.communication_generation()
+    }
 }
 
 #[cfg(test)]

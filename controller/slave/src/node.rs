@@ -1,5 +1,6 @@
 //! The slave node: NMT state machine, SDO server, heartbeats, PDO scheduling, EMCY.
 
+use std::cell::Cell;
 use std::time::Duration;
 
 use embedded_can::Frame;
@@ -17,7 +18,7 @@ use protocol::sync::SyncRepr;
 
 use crate::heartbeat::{Consumer, ConsumerEvent, Producer, check_consumer_entry};
 use crate::od::{ObjectDictionary, OdError, Value};
-use crate::pdo::{self, Direction};
+use crate::pdo::{self, Direction, PdoParams};
 use crate::sdo;
 
 /// Something the device application must know about.
@@ -174,7 +175,55 @@ pub struct Slave<D> {
     consumer: Consumer,
     tpdos: Vec<TpdoSchedule>,
     rpdos: Vec<RpdoMonitor>,
+    params: ParamCache,
     counters: Counters,
+}
+
+/// The communication parameters of PDOs 1..=[`MAX_PDOS`] in both directions, as last read
+/// from the dictionary, and the dictionary's communication generation they were read at: the
+/// node looks them up on every frame and timer, and they change only when the master
+/// configures the node.
+#[derive(Debug, Clone)]
+struct ParamCache {
+    generation: Cell<Option<u64>>,
+    transmit: Cell<[Result<PdoParams, OdError>; MAX_PDOS as usize]>,
+    receive: Cell<[Result<PdoParams, OdError>; MAX_PDOS as usize]>,
+}
+
+impl Default for ParamCache {
+    fn default() -> Self {
+        ParamCache {
+            generation: Cell::new(None),
+            transmit: Cell::new([Err(OdError::NoObject); MAX_PDOS as usize]),
+            receive: Cell::new([Err(OdError::NoObject); MAX_PDOS as usize]),
+        }
+    }
+}
+
+impl ParamCache {
+    fn get(
+        &self,
+        od: &impl ObjectDictionary,
+        direction: Direction,
+        n: u16,
+    ) -> Result<PdoParams, OdError> {
+        let generation = od.communication_generation();
+        if self.generation.get() != Some(generation) {
+            let read =
+                |direction| std::array::from_fn(|i| pdo::params(od, direction, i as u16 + 1));
+            self.transmit.set(read(Direction::Transmit));
+            self.receive.set(read(Direction::Receive));
+            self.generation.set(Some(generation));
+        }
+        let all = match direction {
+            Direction::Transmit => self.transmit.get(),
+            Direction::Receive => self.receive.get(),
+        };
+        usize::from(n)
+            .checked_sub(1)
+            .and_then(|i| all.get(i).copied())
+            .unwrap_or(Err(OdError::NoObject))
+    }
 }
 
 /// The PDO numbers a slave looks for in its dictionary.
@@ -215,6 +264,7 @@ impl<D: ObjectDictionary> Slave<D> {
             consumer: Consumer::default(),
             tpdos,
             rpdos,
+            params: ParamCache::default(),
             counters: Counters::default(),
         }
     }
@@ -409,7 +459,7 @@ impl<D: ObjectDictionary> Slave<D> {
         });
         if self.state.pdo_allowed() {
             for t in &mut self.tpdos {
-                let Ok(params) = pdo::params(&self.od, Direction::Transmit, t.pdo) else {
+                let Ok(params) = self.params.get(&self.od, Direction::Transmit, t.pdo) else {
                     continue;
                 };
                 if !params.valid || !params.is_synchronous() {
@@ -534,7 +584,9 @@ impl<D: ObjectDictionary> Slave<D> {
 
     fn rpdo_for(&self, cob: CobId) -> Option<u16> {
         self.rpdos.iter().map(|r| r.pdo).find(|&n| {
-            pdo::params(&self.od, Direction::Receive, n).is_ok_and(|p| p.valid && p.cob_id == cob)
+            self.params
+                .get(&self.od, Direction::Receive, n)
+                .is_ok_and(|p| p.valid && p.cob_id == cob)
         })
     }
 
@@ -567,7 +619,9 @@ impl<D: ObjectDictionary> Slave<D> {
 
     fn refresh_tpdo_timers(&mut self, now: Duration) {
         for t in &mut self.tpdos {
-            let timer_ms = pdo::params(&self.od, Direction::Transmit, t.pdo)
+            let timer_ms = self
+                .params
+                .get(&self.od, Direction::Transmit, t.pdo)
                 .ok()
                 .filter(|p| p.valid && p.is_event_driven())
                 .map_or(0, |p| p.event_timer_ms);
@@ -584,7 +638,9 @@ impl<D: ObjectDictionary> Slave<D> {
             return None;
         }
         let last = r.last_received?;
-        let timeout = pdo::params(&self.od, Direction::Receive, r.pdo)
+        let timeout = self
+            .params
+            .get(&self.od, Direction::Receive, r.pdo)
             .ok()
             .map(|p| p.event_timer_ms)
             .filter(|&ms| ms > 0)?;
@@ -663,7 +719,7 @@ impl<D: ObjectDictionary> Slave<D> {
     /// [`OdError::NoObject`] if the PDO does not exist, [`OdError::DeviceState`] if it is
     /// switched off (COB-ID bit 31) or the node is not operational, or a mapping error.
     pub fn tpdo_frame<F: Frame>(&self, n: u16) -> Result<F, OdError> {
-        let params = pdo::params(&self.od, Direction::Transmit, n)?;
+        let params = self.params.get(&self.od, Direction::Transmit, n)?;
         if !params.valid || !self.state.pdo_allowed() {
             return Err(OdError::DeviceState);
         }

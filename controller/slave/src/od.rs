@@ -266,6 +266,16 @@ pub trait ObjectDictionary {
     /// Return entries to their power-on values: communication parameters (0x1000..=0x1FFF)
     /// for [`Reset::Communication`], everything for [`Reset::Application`].
     fn reset(&mut self, scope: Reset);
+
+    /// A number that changes whenever an entry of the communication area (0x1000..=0x1FFF)
+    /// may have changed, by any path: what lets a reader cache values read from there (the
+    /// slave core keeps the PDO communication parameters it looks up on every frame).
+    fn communication_generation(&self) -> u64;
+}
+
+/// True for an address in the communication area (0x1000..=0x1FFF).
+const fn is_communication(addr: ObjectAddr) -> bool {
+    matches!(addr.index.0, 0x1000..=0x1FFF)
 }
 
 /// One entry of a [`Dictionary`]: rights, value, power-on value and range.
@@ -349,6 +359,8 @@ pub struct Dictionary {
     keys: Vec<u32>,
     /// The entries, in the order of `keys`.
     entries: Vec<(ObjectAddr, Entry)>,
+    /// Counts changes that may have touched the communication area.
+    communication_generation: u64,
 }
 
 /// The sort key of an address.
@@ -374,6 +386,7 @@ impl Dictionary {
 
     /// Add (or replace) an entry.
     pub fn insert(&mut self, addr: ObjectAddr, entry: Entry) -> &mut Dictionary {
+        self.touch(addr);
         match self.position(addr) {
             Ok(i) => self.entries[i].1 = entry,
             Err(i) => {
@@ -429,6 +442,7 @@ impl Dictionary {
     /// # Errors
     /// Unknown entry or [`OdError::DataType`].
     pub fn set(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
+        self.touch(addr);
         let entry = self.entry_mut(addr)?;
         if entry.info.data_type != value.data_type() {
             return Err(OdError::DataType);
@@ -445,6 +459,13 @@ impl Dictionary {
         self.set(addr, value)?;
         self.entry_mut(addr)?.default = value;
         Ok(())
+    }
+
+    /// Note a change that may touch `addr`.
+    fn touch(&mut self, addr: ObjectAddr) {
+        if is_communication(addr) {
+            self.communication_generation = self.communication_generation.wrapping_add(1);
+        }
     }
 
     fn entry_mut(&mut self, addr: ObjectAddr) -> Result<&mut Entry, OdError> {
@@ -524,11 +545,17 @@ impl ObjectDictionary for Dictionary {
                 self.check_mapping(addr.index, count)?;
             }
         }
+        self.touch(addr);
         self.entry_mut(addr)?.value = value;
         Ok(())
     }
 
+    fn communication_generation(&self) -> u64 {
+        self.communication_generation
+    }
+
     fn reset(&mut self, scope: Reset) {
+        self.communication_generation = self.communication_generation.wrapping_add(1);
         for (addr, entry) in &mut self.entries {
             let communication = (0x1000..=0x1FFF).contains(&addr.index.0);
             if communication || scope == Reset::Application {

@@ -525,6 +525,13 @@ fn rpdo_reception_and_deadline() {
     slave.handle_frame(ms(90), &rpdo);
     let out: Output<TestFrame> = slave.poll(ms(121));
     assert_eq!(out.events, vec![Event::RpdoTimeout(1)]);
+    // A new deadline written from the device side counts at once (the parameters are cached).
+    slave
+        .od_mut()
+        .set(ObjectAddr::new(0x1400, 5), Value::U16(50))
+        .unwrap();
+    slave.handle_frame(ms(130), &rpdo);
+    assert_eq!(slave.next_deadline(), Some(ms(180)));
 }
 
 #[test]
