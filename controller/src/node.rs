@@ -165,9 +165,6 @@ pub async fn run<B: Bus>(
             }),
         };
         let hb_ms = config.timing.heartbeat_period_ms;
-        let consumer =
-            (u32::from(ids.controller.get()) << 16) | u32::from(config.timing.heartbeat_timeout_ms);
-        let drive = ids.drive;
         for (node, preset) in [
             (ids.cart, plan.preset_counts[0]),
             (ids.pendulum, plan.preset_counts[1]),
@@ -181,32 +178,7 @@ pub async fn run<B: Bus>(
             sdo.download(node, od::PRESET_VALUE.sub(0), SdoData::i32(preset))
                 .await?;
         }
-        sdo.download(
-            drive,
-            od::PRODUCER_HEARTBEAT_TIME.sub(0),
-            SdoData::u16(hb_ms),
-        )
-        .await?;
-        sdo.download(
-            drive,
-            od::MODES_OF_OPERATION.sub(0),
-            SdoData::i8(i8::from(plan.mode)),
-        )
-        .await?;
-        sdo.download(
-            drive,
-            od::RPDO1_COMMUNICATION.sub(5),
-            SdoData::u16(config.timing.rpdo_timeout_ms() as u16),
-        )
-        .await?;
-        sdo.download(drive, plan.target_object.sub(0), SdoData::i32(0))
-            .await?;
-        sdo.download(
-            drive,
-            od::CONSUMER_HEARTBEAT_TIME.sub(1),
-            SdoData::u32(consumer),
-        )
-        .await?;
+        configure_drive(&mut sdo, config, &plan, ids).await?;
         if let Some(h) = sdo.heartbeat {
             next_heartbeat = h.next;
         }
@@ -233,7 +205,7 @@ pub async fn run<B: Bus>(
     let mut late_cycles: u64 = 0;
     let mut stop: Option<StopCause> = None;
     let mut stop_cycles: u32 = 0;
-    let enable_deadline =
+    let mut enable_deadline =
         Instant::now() + Duration::from_millis(config.timing.boot_timeout_ms.into());
     let reference = Reference::from_scenario(&config.scenario);
     let limits = Limits {
@@ -297,6 +269,49 @@ pub async fn run<B: Bus>(
                     if let Some(node) = cycle.restart.take() {
                         debug!(node = node.get(), "node still pre-operational: NMT start again");
                         send!(NmtRepr { command: NmtCommand::Start, target: Some(node) }.to_frame::<Frame>());
+                    }
+                    if let Some(node) = cycle.rebooted.take().filter(|_| stop.is_none()) {
+                        warn!(node = node.get(), "drive rebooted: configuring and enabling it again (controller.re_enable)");
+                        let configured = {
+                            let mut sdo = SdoClient {
+                                bus: &mut bus,
+                                catalogue: cat,
+                                timeout: Duration::from_millis(config.timing.sdo_timeout_ms.into()),
+                                backlog: &mut backlog,
+                                heartbeat: Some(Heartbeat {
+                                    frame: own_heartbeat.to_frame(),
+                                    period: heartbeat_period,
+                                    next: next_heartbeat,
+                                }),
+                            };
+                            let result = configure_drive(&mut sdo, config, &plan, ids).await;
+                            if let Some(h) = sdo.heartbeat {
+                                next_heartbeat = h.next;
+                            }
+                            result
+                        };
+                        match configured {
+                            Ok(()) => {
+                                send!(NmtRepr { command: NmtCommand::Start, target: Some(node) }.to_frame::<Frame>());
+                                cycle.restart_after_reboot(&plan);
+                                enable_deadline = Instant::now()
+                                    + Duration::from_millis(config.timing.boot_timeout_ms.into());
+                                info!(node = node.get(), "drive configured again: enabling");
+                            }
+                            Err(error) => {
+                                warn!(node = node.get(), %error, "the rebooted drive could not be configured: safe stop");
+                                stop = Some(StopCause::NodeRebooted { node: node.get() });
+                            }
+                        }
+                        // What came in meanwhile.
+                        for r in std::mem::take(&mut backlog) {
+                            if let Some(cause) = cycle.on_frame(cat, &mut table, &mut rx, &r) {
+                                if stop.is_none() {
+                                    warn!(%cause, "safe stop");
+                                    stop = Some(cause);
+                                }
+                            }
+                        }
                     }
                     if compute_at.is_some() && cycle.both_encoders_fresh() {
                         compute_at = None;
@@ -414,6 +429,46 @@ pub async fn run<B: Bus>(
     }
 }
 
+/// Configure the drive over SDO: heartbeat producer, mode of operation, RPDO deadline, target
+/// 0, and last our heartbeat in its consumer (from then on it watches us). At boot, and again
+/// for a drive that rebooted when `controller.re_enable` allows it.
+async fn configure_drive<B: Bus>(
+    sdo: &mut SdoClient<'_, B>,
+    config: &rig::Config,
+    plan: &Plan,
+    ids: Ids,
+) -> Result<(), MasterError> {
+    let drive = ids.drive;
+    let consumer =
+        (u32::from(ids.controller.get()) << 16) | u32::from(config.timing.heartbeat_timeout_ms);
+    sdo.download(
+        drive,
+        od::PRODUCER_HEARTBEAT_TIME.sub(0),
+        SdoData::u16(config.timing.heartbeat_period_ms),
+    )
+    .await?;
+    sdo.download(
+        drive,
+        od::MODES_OF_OPERATION.sub(0),
+        SdoData::i8(i8::from(plan.mode)),
+    )
+    .await?;
+    sdo.download(
+        drive,
+        od::RPDO1_COMMUNICATION.sub(5),
+        SdoData::u16(config.timing.rpdo_timeout_ms() as u16),
+    )
+    .await?;
+    sdo.download(drive, plan.target_object.sub(0), SdoData::i32(0))
+        .await?;
+    sdo.download(
+        drive,
+        od::CONSUMER_HEARTBEAT_TIME.sub(1),
+        SdoData::u32(consumer),
+    )
+    .await
+}
+
 /// Kernel receive filters for exactly what the controller consumes: the drive's and encoders'
 /// TPDOs, their SDO responses, heartbeats and emergencies.
 pub fn filters(cat: &Catalogue) -> Vec<bus::Filter> {
@@ -523,6 +578,11 @@ struct Cycle {
     position_from_drive: bool,
     /// A node to send NMT start again.
     restart: Option<NodeId>,
+    /// The drive, and whether one that reboots is configured and enabled again.
+    drive: NodeId,
+    re_enable: bool,
+    /// The drive rebooted and is to be configured and enabled again.
+    rebooted: Option<NodeId>,
     /// Finite differences, run alongside: the estimate while swinging up.
     fallback: FiniteDifference,
     /// The swing-up controller, when the run starts hanging down.
@@ -596,6 +656,9 @@ impl Cycle {
             ],
             position_from_drive: config.controller.position_source == rig::PositionSource::Drive,
             restart: None,
+            drive: cat.nodes.drive,
+            re_enable: config.controller.re_enable,
+            rebooted: None,
             fallback: FiniteDifference::new(
                 plan.layout,
                 plan.state_names.len(),
@@ -607,6 +670,21 @@ impl Cycle {
             boot_time: None,
             dry_run: false,
         }
+    }
+
+    /// The drive rebooted and was configured again: enable it again from scratch, with the
+    /// estimator and the law as at the start (the plant moved while the drive was away).
+    fn restart_after_reboot(&mut self, plan: &Plan) {
+        self.phase = Phase::Enabling;
+        self.estimator = plan.estimator.clone();
+        self.law = plan.law();
+        self.drive_state = None;
+        self.drive_velocity = 0.0;
+        self.previous_controlword = Controlword::disable_voltage();
+        self.commands = [0.0; 2];
+        self.estimate = None;
+        self.fallback =
+            FiniteDifference::new(plan.layout, plan.state_names.len(), plan.sample_period_s);
     }
 
     fn both_encoders_fresh(&self) -> bool {
@@ -642,7 +720,8 @@ impl Cycle {
             } else {
                 Phase::Balancing
             };
-            self.balancing_since = Some(now);
+            // After a re-enable the reference and the telemetry keep their time.
+            self.balancing_since.get_or_insert(now);
             info!("drive in operation enabled: balancing");
         }
     }
@@ -664,6 +743,9 @@ impl Cycle {
             }
         }
         match event {
+            Some(NodeEvent::BootUp(node)) if node == self.drive && self.re_enable => {
+                self.rebooted = Some(node);
+            }
             Some(NodeEvent::BootUp(node)) if self.phase != Phase::Enabling => {
                 return Some(StopCause::NodeRebooted { node: node.get() });
             }

@@ -29,6 +29,9 @@ pub struct SimOptions {
     pub interrupt_at: Option<Duration>,
     /// Make an emulator vanish (as `kill -9` would) this long after the start.
     pub kill: Vec<(Emulator, Duration)>,
+    /// Start a fresh emulator (a new process: power-on state, boot-up message) this long after
+    /// the start; pair it with an earlier `kill` of the same one.
+    pub restart: Vec<(Emulator, Duration)>,
     /// Run the controller as `controller run --dry-run`: never enable the drive.
     pub dry_run: bool,
 }
@@ -167,6 +170,48 @@ pub async fn run_async(
             handle.abort();
         });
     }
+    let restarts: Vec<_> = options
+        .restart
+        .iter()
+        .enumerate()
+        .map(|(i, &(who, at))| {
+            let (config, stop) = (config.clone(), stopped(stop_rx.clone()));
+            let ended = stopped(stop_rx.clone());
+            let (control, plant_link, clock) =
+                (control.clone(), plant_link.clone(), control.clone());
+            let name = move |base: &str| format!("{base}#{}", i + 2);
+            tokio::spawn(async move {
+                tokio::select! {
+                    () = tokio::time::sleep_until(created + at) => {}
+                    // The run ended before the restart was due.
+                    () = ended => return Ok(()),
+                }
+                let now = move || clock.now();
+                match who {
+                    Emulator::Drive => drive_emulator::run_with_clock(
+                        config,
+                        control.port(name("drive")),
+                        plant_link.port(name("drive")),
+                        now,
+                        stop,
+                    )
+                    .await
+                    .map(|_| ())
+                    .map_err(|e| e.to_string()),
+                    Emulator::Encoders => encoder_emulator::run_with_clock(
+                        config,
+                        control.port(name("encoders")),
+                        plant_link.port(name("encoders")),
+                        now,
+                        stop,
+                    )
+                    .await
+                    .map(|_| ())
+                    .map_err(|e| e.to_string()),
+                }
+            })
+        })
+        .collect();
     // Drain the taps while the run goes on, so that they never overflow.
     let control_frames = tokio::spawn(async move {
         let mut v = Vec::new();
@@ -205,6 +250,9 @@ pub async fn run_async(
     let killed = |who| options.kill.iter().any(|(w, _)| *w == who);
     finish("drive-emulator", drive, killed(Emulator::Drive)).await?;
     finish("encoder-emulator", encoders, killed(Emulator::Encoders)).await?;
+    for task in restarts {
+        finish("restarted emulator", task, false).await?;
+    }
     let bus_load = control.stats().load();
     control.shutdown();
     plant_link.shutdown();

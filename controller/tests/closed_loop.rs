@@ -262,6 +262,95 @@ fn a_vanished_drive_is_a_lost_heartbeat() {
     );
 }
 
+/// A drive that reboots (killed at 3 s, a fresh one powered on at 3.2 s) within a heartbeat
+/// consumer time long enough not to count as lost.
+fn rebooting_drive(re_enable: bool) -> SimOutcome {
+    let c = config(|c| {
+        c.scenario.steps.clear();
+        c.scenario.duration_s = 8.0;
+        c.timing.heartbeat_timeout_ms = 2000;
+        c.controller.re_enable = re_enable;
+    });
+    run(
+        &c,
+        SimOptions {
+            kill: vec![(Emulator::Drive, Duration::from_secs(3))],
+            restart: vec![(Emulator::Drive, Duration::from_millis(3200))],
+            ..Default::default()
+        },
+    )
+}
+
+#[test]
+fn a_rebooted_drive_stops_the_loop_unless_re_enable_is_set() {
+    let out = rebooting_drive(false);
+    assert_eq!(out.stop, StopCause::NodeRebooted { node: 1 });
+    let last_row = out.rows.last().unwrap().time_s;
+    let reboot_loop_time = 3.2 - out.boot_time.unwrap().as_secs_f64();
+    assert!(
+        last_row < reboot_loop_time + 0.6,
+        "the loop went on {} s after the reboot",
+        last_row - reboot_loop_time
+    );
+}
+
+#[test]
+fn a_rebooted_drive_is_configured_and_enabled_again_with_re_enable() {
+    let out = rebooting_drive(true);
+    assert_eq!(out.stop, StopCause::Requested, "ran to its end");
+    // Balancing, then enabling again after the reboot, then balancing to the requested stop.
+    let phases: Vec<Phase> = out
+        .rows
+        .iter()
+        .map(|r| r.phase)
+        .fold(Vec::new(), |mut v, p| {
+            if v.last() != Some(&p) {
+                v.push(p);
+            }
+            v
+        });
+    assert_eq!(
+        phases,
+        [
+            Phase::Enabling,
+            Phase::Balancing,
+            Phase::Enabling,
+            Phase::Balancing,
+            Phase::Stopped,
+        ],
+        "phases of the run"
+    );
+    let again = out
+        .rows
+        .iter()
+        .rposition(|r| r.phase == Phase::Enabling)
+        .unwrap();
+    let enabled_again_at = out.rows[again + 1].time_s;
+    let reboot_loop_time = 3.2 - out.boot_time.unwrap().as_secs_f64();
+    assert!(
+        enabled_again_at > reboot_loop_time && enabled_again_at < reboot_loop_time + 0.5,
+        "enabled again {} s after the reboot",
+        enabled_again_at - reboot_loop_time
+    );
+    // The fresh drive's pendulum (upright at power-on) is balanced to the end of the run.
+    let last = out.truth.last().unwrap().1;
+    assert!(
+        last.position[1].abs() < 2f64.to_radians(),
+        "angle at the end {}",
+        last.position[1]
+    );
+    let late: Vec<_> = out
+        .rows
+        .iter()
+        .filter(|r| r.time_s > enabled_again_at + 1.0)
+        .collect();
+    assert!(
+        late.len() > 200,
+        "{} balancing rows after the re-enable",
+        late.len()
+    );
+}
+
 #[test]
 fn interrupt_stops_cleanly_and_the_drive_comes_to_rest() {
     let c = config(|c| c.scenario.steps.clear());

@@ -384,7 +384,9 @@ pub struct ControllerConfig {
     pub soft_limit: f64,
     /// Encoder data older than this many cycles stops the loop.
     pub stale_cycles: u32,
-    /// Re-enable a drive that rebooted (otherwise report and stay safe-stopped).
+    /// Configure and enable again a drive that rebooted (its boot-up seen while the loop runs):
+    /// SDO configuration, NMT start, the CiA 402 enable sequence, estimator and law reset.
+    /// Otherwise the reboot is a fault stop. Encoders that reboot always stop the loop.
     pub re_enable: bool,
     /// Where the cart position comes from.
     pub position_source: PositionSource,

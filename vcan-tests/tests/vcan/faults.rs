@@ -351,3 +351,75 @@ vcan_test!(
         assert_exit(&recording, ENCODERS, 0);
     }
 );
+
+vcan_test!(
+    a_restarted_drive_emulator_is_enabled_again_where_the_config_says_so,
+    |dir| {
+        // As above, with re_enable = true: the controller configures the rebooted drive again,
+        // enables it, and balances on (the fresh emulator's pendulum starts upright).
+        let spec = RigSpec {
+            config: Some(configs::steps(&[]) + &configs::tolerant_heartbeat(5000, true)),
+            ..RigSpec::default()
+        };
+        let mut rig = Rig::start(dir, spec);
+        let nodes = rig.spec.nodes;
+        rig.wait_balancing();
+        rig.hold(Duration::from_secs(1), &ALL);
+        rig.kill9(DRIVE);
+        let restarted_at = rig::wall_now();
+        rig.start_drive();
+        let drive = nodes.drive;
+        let status_id = nodes.drive_tpdo1();
+        let log = rig.wait_for(
+            Duration::from_secs(20),
+            "the restarted drive in operation enabled again",
+            |log| {
+                let Some(booted) = log.with_id(heartbeat_id(drive)).find(|r| {
+                    r.time > restarted_at && heartbeat_state(r) == Some(nmt_state::BOOT_UP)
+                }) else {
+                    return false;
+                };
+                log.with_id(status_id)
+                    .filter(|r| r.time > booted.time)
+                    .any(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
+            },
+        );
+        let enabled_again = log
+            .with_id(status_id)
+            .filter(|r| r.time > restarted_at)
+            .find(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
+            .expect("enabled again")
+            .time;
+        rig.hold(Duration::from_secs(3), &ALL);
+        let recording = rig.stop();
+        let output = recording.outputs[CONTROLLER].to_ascii_lowercase();
+        eprintln!(
+            "[faults] drive enabled again {:.2} s after the restart",
+            secs(restarted_at, enabled_again)
+        );
+        assert!(
+            output.contains("enabling it again"),
+            "the controller did not report re-enabling the drive:\n{}",
+            tail(&output, 20)
+        );
+        // Balancing after the re-enable: the new drive's pendulum stays up.
+        let states: Vec<_> = truth(&recording.plant)
+            .into_iter()
+            .filter(|t| t.time > enabled_again + Duration::from_millis(500))
+            .collect();
+        assert!(
+            states.len() > 100,
+            "only {} plant states after the re-enable",
+            states.len()
+        );
+        let worst = states
+            .iter()
+            .map(|t| t.angle_deg().abs())
+            .fold(0.0, f64::max);
+        eprintln!("[faults] peak |angle| after the re-enable {worst:.2}°");
+        assert!(worst < 5.0, "pendulum at {worst:.1}° after the re-enable");
+        for name in ALL {
+            assert_exit(&recording, name, 0);
+        }
+    }
+);
