@@ -45,13 +45,26 @@ fn main() {
     if let Some(&duration_s) = numbers.get(1) {
         config.scenario.duration_s = duration_s;
     }
-    let options = SimOptions::default();
+    // The default scenario, then the same with the plant link publishing every tenth physics
+    // step (the controller's telemetry is the same, bit for bit: `closed_loop.rs`), measured in
+    // the same run so that the ratio holds on a loaded machine.
+    let mut decimated = config.clone();
+    decimated.drive.plant_state_every = 10;
+    for (label, config) in [
+        ("default scenario", &config),
+        ("plant_state_every = 10", &decimated),
+    ] {
+        measure(label, config, runs);
+    }
+}
 
+fn measure(label: &str, config: &rig::Config, runs: usize) {
+    let options = SimOptions::default();
     let mut per_wall = Vec::with_capacity(runs);
     let mut per_cpu = Vec::with_capacity(runs);
     for i in 0..runs {
         let (wall, cpu) = (Instant::now(), thread_cpu_time());
-        let outcome = run(&config, &options).expect("the default scenario runs");
+        let outcome = run(config, &options).expect("the default scenario runs");
         let (wall, cpu) = (wall.elapsed(), thread_cpu_time() - cpu);
         assert!(
             matches!(outcome.stop, StopCause::Requested),
@@ -64,8 +77,8 @@ fn main() {
             simulated / cpu.as_secs_f64(),
         );
         println!(
-            "run {}: {simulated:.3} s simulated ({} cycles, {} plant states, {} control frames) \
-             in {:.1} ms wall, {:.1} ms CPU: {w:.0}x wall, {c:.0}x CPU",
+            "{label}, run {}: {simulated:.3} s simulated ({} cycles, {} plant states, {} control \
+             frames) in {:.1} ms wall, {:.1} ms CPU: {w:.0}x wall, {c:.0}x CPU",
             i + 1,
             outcome.cycles,
             outcome.truth.len(),
@@ -78,7 +91,7 @@ fn main() {
     }
     let best = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
     println!(
-        "controller sim, default scenario ({} s, bus model on): median {:.0}x real time per \
+        "controller sim, {label} ({} s, bus model on): median {:.0}x real time per \
          wall-clock second (best {:.0}x), median {:.0}x per CPU second (best {:.0}x), {runs} runs",
         config.scenario.duration_s,
         median(&mut per_wall.clone()),

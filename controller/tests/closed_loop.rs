@@ -262,6 +262,30 @@ fn a_vanished_drive_is_a_lost_heartbeat() {
     );
 }
 
+#[test]
+fn a_decimated_plant_link_changes_nothing_the_controller_sees() {
+    // The drive publishes every tenth physics step and the newest state whenever it runs: the
+    // encoders sample exactly the states they would with every step published.
+    for kind in [rig::PlantKind::Cart, rig::PlantKind::Rotary] {
+        let every_step = config(|c| c.plant.kind = kind);
+        let tenth = config(|c| {
+            c.plant.kind = kind;
+            c.drive.plant_state_every = 10;
+        });
+        let (a, b) = (
+            run(&every_step, SimOptions::default()),
+            run(&tenth, SimOptions::default()),
+        );
+        assert_eq!(a.rows, b.rows, "{kind:?}: telemetry");
+        assert!(
+            b.truth.len() * 3 < a.truth.len(),
+            "{kind:?}: {} vs {} plant states",
+            b.truth.len(),
+            a.truth.len()
+        );
+    }
+}
+
 /// A drive that reboots (killed at 3 s, a fresh one powered on at 3.2 s) within a heartbeat
 /// consumer time long enough not to count as lost.
 fn rebooting_drive(re_enable: bool) -> SimOutcome {

@@ -48,9 +48,9 @@ use crate::physics::{Plant, Simulator, StepReport};
 pub struct Output<F> {
     /// Frames for the control bus, in order.
     pub frames: Vec<F>,
-    /// Plant states for the plant link, each with the node time it belongs to, in order: one
-    /// per published physics step (every [`rig::DriveConfig::plant_state_every`]-th), and the
-    /// last state at shutdown.
+    /// Plant states for the plant link, each with the node time it belongs to, in order: every
+    /// [`rig::DriveConfig::plant_state_every`]-th physics step (and the newest of every call,
+    /// [`DriveNode::publish_on_every_call`]), and the last state at shutdown.
     pub plant: Vec<(Duration, PlantState)>,
 }
 
@@ -129,6 +129,10 @@ pub struct DriveNode {
     rpdo_refused: bool,
     /// The true state is published after every this many physics steps (at least 1).
     publish_every: u64,
+    /// The last physics step whose state was published.
+    published: u64,
+    /// Publish the newest state at every call too (see [`DriveNode::publish_on_every_call`]).
+    publish_on_call: bool,
     counters: Counters,
 }
 
@@ -169,8 +173,18 @@ impl DriveNode {
             timer_floor: Duration::ZERO,
             rpdo_refused: false,
             publish_every: u64::from(config.drive.plant_state_every.max(1)),
+            published: 0,
+            publish_on_call: false,
             counters: Counters::default(),
         }
+    }
+
+    /// Publish the newest state at every call as well as every N-th step: what an encoder
+    /// that samples on the frame being handled must find. A loop that steps the physics only
+    /// when it wakes for such frames (lazy physics) needs it for N > 1, and the encoders'
+    /// samples are then those of N = 1, exactly; a loop on a timer gains nothing from it.
+    pub fn publish_on_every_call(&mut self, on: bool) {
+        self.publish_on_call = on;
     }
 
     /// The catalogue the node was built from.
@@ -325,6 +339,17 @@ impl DriveNode {
             self.poll_slave(timer, out);
         }
         self.step_to(now, out);
+        if self.publish_on_call {
+            self.publish_newest(out);
+        }
+    }
+
+    fn publish_newest<F: Frame>(&mut self, out: &mut Output<F>) {
+        let k = self.sim.steps();
+        if k > self.published {
+            self.published = k;
+            out.plant.push((self.sim.step_end(k), self.plant_state()));
+        }
     }
 
     fn step_to<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
@@ -338,9 +363,8 @@ impl DriveNode {
             let report = self.sim.step(input);
             self.input = input;
             self.after_step(report, out);
-            let k = self.sim.steps();
-            if k % self.publish_every == 0 {
-                out.plant.push((self.sim.step_end(k), self.plant_state()));
+            if self.sim.steps() % self.publish_every == 0 {
+                self.publish_newest(out);
             }
         }
     }

@@ -299,6 +299,7 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
         source,
     };
     let lazy = lazy_physics(&config, &io.plant_link);
+    node.publish_on_every_call(lazy);
     let mut filters = control_filters(&setup);
     if lazy {
         filters.extend(sampling_filters(&config));

@@ -233,7 +233,10 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
     let mut armed = None;
     // The timers change only when a node handles a frame or a timer, never with the truth.
     let mut deadline = emulator.next_deadline();
-    let mut truth = Truth::default();
+    let mut truth = Truth {
+        step: Duration::from_secs_f64(1.0 / config.drive.physics_rate_hz),
+        ..Truth::default()
+    };
 
     loop {
         // The next control-bus item. The two buses are handled in time order: the plant
@@ -340,12 +343,13 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
 type Item = Result<Received, bus::Error>;
 
 /// What the loop knows of the plant link: the stamp of the latest state taken, the physics
-/// step (learned from the last two stamps), and a state read ahead that belongs after the
-/// control frame being handled.
+/// step (from the configuration: the drive publishes the newest state whenever it runs, and
+/// every N-th step besides, so the stamps need not be a step apart), and a state read ahead
+/// that belongs after the control frame being handled.
 #[derive(Debug, Default)]
 struct Truth {
     latest: Option<Timestamp>,
-    step: Option<Duration>,
+    step: Duration,
     ahead: Option<Item>,
 }
 
@@ -361,12 +365,6 @@ impl Truth {
     ) -> Result<(), RunError> {
         match item {
             Ok(rx) => {
-                if let Some(latest) = self.latest {
-                    let step = rx.timestamp.saturating_since(latest);
-                    if !step.is_zero() {
-                        self.step = Some(step);
-                    }
-                }
                 self.latest = Some(rx.timestamp);
                 let t = time.received_at(rx.timestamp);
                 emulator.handle_plant_link(t, &rx.frame);
@@ -413,8 +411,8 @@ impl Truth {
     /// True if a physics step ended after the latest state and no later than `at`, and no
     /// later state is at hand.
     fn behind(&self, at: Timestamp) -> bool {
-        match (self.latest, self.step, &self.ahead) {
-            (Some(latest), Some(step), None) => latest + step <= at,
+        match (self.latest, &self.ahead) {
+            (Some(latest), None) => latest + self.step <= at,
             _ => false,
         }
     }
