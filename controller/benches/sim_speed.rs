@@ -58,6 +58,8 @@ fn main() {
     }
 }
 
+// Not inlined, so that a profiler can split the two measurements (callgrind --dump-before).
+#[inline(never)]
 fn measure(label: &str, config: &rig::Config, runs: usize) {
     let options = SimOptions::default();
     let mut per_wall = Vec::with_capacity(runs);
