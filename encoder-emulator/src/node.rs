@@ -27,8 +27,9 @@ use crate::setup::{EncoderSetup, Setup};
 /// is taken as stalled and the position held, as a real encoder on a stopped axis reads.
 pub const MAX_EXTRAPOLATION: Duration = Duration::from_millis(50);
 
-/// Vendor ID in 0x1018 (none registered: the rig's emulators use 0).
-pub const VENDOR_ID: u32 = 0;
+/// Vendor ID in 0x1018: the same as the drive emulator's, as every emulated device of the rig
+/// (unregistered, vendor-specific range).
+pub const VENDOR_ID: u32 = 0x0000_0E7D;
 /// Product code in 0x1018 of the emulated encoders.
 pub const PRODUCT_CODE: u32 = 0x0406;
 
