@@ -153,17 +153,12 @@ pub async fn run<B: Bus>(
     // 2. Configure the nodes over SDO, our heartbeat going on meanwhile. The drive's heartbeat
     //    consumer is written last, just before the loop that keeps the heartbeat going.
     {
-        let mut sdo = SdoClient {
-            bus: &mut bus,
-            catalogue: cat,
-            timeout: Duration::from_millis(config.timing.sdo_timeout_ms.into()),
-            backlog: &mut backlog,
-            heartbeat: Some(Heartbeat {
-                frame: own_heartbeat.to_frame(),
-                period: heartbeat_period,
-                next: next_heartbeat,
-            }),
+        let own = Heartbeat {
+            frame: own_heartbeat.to_frame(),
+            period: heartbeat_period,
+            next: next_heartbeat,
         };
+        let mut sdo = sdo_client(&mut bus, config, &mut backlog, own);
         let hb_ms = config.timing.heartbeat_period_ms;
         for (node, preset) in [
             (ids.cart, plan.preset_counts[0]),
@@ -273,17 +268,8 @@ pub async fn run<B: Bus>(
                     if let Some(node) = cycle.rebooted.take().filter(|_| stop.is_none()) {
                         warn!(node = node.get(), "drive rebooted: configuring and enabling it again (controller.re_enable)");
                         let configured = {
-                            let mut sdo = SdoClient {
-                                bus: &mut bus,
-                                catalogue: cat,
-                                timeout: Duration::from_millis(config.timing.sdo_timeout_ms.into()),
-                                backlog: &mut backlog,
-                                heartbeat: Some(Heartbeat {
-                                    frame: own_heartbeat.to_frame(),
-                                    period: heartbeat_period,
-                                    next: next_heartbeat,
-                                }),
-                            };
+                            let own = Heartbeat { frame: own_heartbeat.to_frame(), period: heartbeat_period, next: next_heartbeat };
+                            let mut sdo = sdo_client(&mut bus, config, &mut backlog, own);
                             let result = configure_drive(&mut sdo, config, &plan, ids).await;
                             if let Some(h) = sdo.heartbeat {
                                 next_heartbeat = h.next;
@@ -426,6 +412,22 @@ pub async fn run<B: Bus>(
         while next_sync <= sync_sent_at {
             next_sync += period;
         }
+    }
+}
+
+/// The SDO client of the configuration phases, keeping our heartbeat `own` going.
+fn sdo_client<'a, B: Bus>(
+    bus: &'a mut B,
+    config: &'a rig::Config,
+    backlog: &'a mut Vec<Received>,
+    own: Heartbeat,
+) -> SdoClient<'a, B> {
+    SdoClient {
+        bus,
+        catalogue: &config.catalogue,
+        timeout: Duration::from_millis(config.timing.sdo_timeout_ms.into()),
+        backlog,
+        heartbeat: Some(own),
     }
 }
 

@@ -270,23 +270,31 @@ vcan_test!(
     }
 );
 
+/// A balancing rig whose drive emulator is killed and started again (a power blip), within a
+/// heartbeat consumer time long enough for the restart; `re_enable` as given. Returns the rig
+/// and the time of the restart.
+fn reboot_the_drive(dir: &vcan_tests::TestDir, re_enable: bool) -> (Rig, Duration) {
+    let spec = RigSpec {
+        config: Some(configs::steps(&[]) + &configs::tolerant_heartbeat(5000, re_enable)),
+        ..RigSpec::default()
+    };
+    let mut rig = Rig::start(dir, spec);
+    rig.wait_balancing();
+    rig.hold(Duration::from_secs(1), &ALL);
+    rig.kill9(DRIVE);
+    let restarted_at = rig::wall_now();
+    rig.start_drive();
+    (rig, restarted_at)
+}
+
 vcan_test!(
     a_restarted_drive_emulator_boots_again_and_the_controller_reports_it,
     |dir| {
         // A drive that reboots (a power blip) comes back within the heartbeat consumer time,
         // which this configuration makes long enough for a process restart. The controller
         // must notice the reboot, say so, and not re-enable the drive (re_enable = false).
-        let spec = RigSpec {
-            config: Some(configs::steps(&[]) + &configs::tolerant_heartbeat(5000, false)),
-            ..RigSpec::default()
-        };
-        let mut rig = Rig::start(dir, spec);
+        let (mut rig, restarted_at) = reboot_the_drive(dir, false);
         let nodes = rig.spec.nodes;
-        rig.wait_balancing();
-        rig.hold(Duration::from_secs(1), &ALL);
-        rig.kill9(DRIVE);
-        let restarted_at = rig::wall_now();
-        rig.start_drive();
         let drive = nodes.drive;
         rig.wait_for(
             Duration::from_secs(15),
@@ -357,17 +365,8 @@ vcan_test!(
     |dir| {
         // As above, with re_enable = true: the controller configures the rebooted drive again,
         // enables it, and balances on (the fresh emulator's pendulum starts upright).
-        let spec = RigSpec {
-            config: Some(configs::steps(&[]) + &configs::tolerant_heartbeat(5000, true)),
-            ..RigSpec::default()
-        };
-        let mut rig = Rig::start(dir, spec);
+        let (mut rig, restarted_at) = reboot_the_drive(dir, true);
         let nodes = rig.spec.nodes;
-        rig.wait_balancing();
-        rig.hold(Duration::from_secs(1), &ALL);
-        rig.kill9(DRIVE);
-        let restarted_at = rig::wall_now();
-        rig.start_drive();
         let drive = nodes.drive;
         let status_id = nodes.drive_tpdo1();
         let log = rig.wait_for(
