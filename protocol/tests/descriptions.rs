@@ -84,10 +84,39 @@ fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0)
 }
 
+/// The names one DBC file gives the plant-specific signals.
+struct PlantSignals {
+    file: &'static str,
+    catalogue: Catalogue,
+    first_encoder: &'static str,
+    target: &'static str,
+}
+
+const PLANTS: [PlantSignals; 2] = [
+    PlantSignals {
+        file: "dbc/pendulum.dbc",
+        catalogue: Catalogue::cart(),
+        first_encoder: "CartPosition",
+        target: "TargetVelocity",
+    },
+    PlantSignals {
+        file: "dbc/pendulum-rotary.dbc",
+        catalogue: Catalogue::rotary(),
+        first_encoder: "ArmAngle",
+        target: "TargetVoltage",
+    },
+];
+
 #[test]
 fn dbc_decodes_the_catalogue_pdos_in_si_units() {
-    let dbc = dbc("dbc/pendulum.dbc");
-    let c = Catalogue::default();
+    for plant in &PLANTS {
+        decodes_the_catalogue_pdos(plant);
+    }
+}
+
+fn decodes_the_catalogue_pdos(plant: &PlantSignals) {
+    let dbc = dbc(plant.file);
+    let c = plant.catalogue;
     let s = c.scaling;
 
     let (id, data) = frame_of(
@@ -117,8 +146,12 @@ fn dbc_decodes_the_catalogue_pdos_in_si_units() {
     let (id, data) = frame_of(&c, Message::CartEncoder { position: -7_001 });
     assert_eq!(id, c.cart_encoder_tpdo1_cob_id().raw());
     assert_eq!(message_size(&dbc, id), data.len() as u64);
-    let x = decode(&dbc, id, "CartPosition", &data);
-    assert!(close(x, s.cart_encoder.to_si(-7_001)), "{x}");
+    let x = decode(&dbc, id, plant.first_encoder, &data);
+    assert!(
+        close(x, s.cart_encoder.to_si(-7_001)),
+        "{}: {x}",
+        plant.file
+    );
 
     let (id, data) = frame_of(&c, Message::PendulumEncoder { position: 1024 });
     assert_eq!(id, c.pendulum_encoder_tpdo1_cob_id().raw());
@@ -137,13 +170,23 @@ fn dbc_decodes_the_catalogue_pdos_in_si_units() {
     assert_eq!(id, c.drive_rpdo1_cob_id().raw());
     assert_eq!(message_size(&dbc, id), data.len() as u64);
     assert_eq!(decode(&dbc, id, "Controlword", &data), 15.0);
-    let v = decode(&dbc, id, "TargetVelocity", &data);
-    assert!(close(v, -100_000.0 * s.drive_target_per_unit), "{v}");
+    let v = decode(&dbc, id, plant.target, &data);
+    assert!(
+        close(v, -100_000.0 * s.drive_target_per_unit),
+        "{}: {v}",
+        plant.file
+    );
 }
 
 #[test]
 fn dbc_decodes_the_fixed_messages() {
-    let dbc = dbc("dbc/pendulum.dbc");
+    for plant in &PLANTS {
+        decodes_the_fixed_messages(plant.file);
+    }
+}
+
+fn decodes_the_fixed_messages(file: &str) {
+    let dbc = dbc(file);
     let c = Catalogue::default();
     let n = c.nodes;
 
@@ -195,8 +238,13 @@ fn dbc_decodes_the_fixed_messages() {
 
 #[test]
 fn dbc_describes_nothing_else_and_cycle_times_match() {
-    let dbc = dbc("dbc/pendulum.dbc");
-    let c = Catalogue::default();
+    for plant in &PLANTS {
+        describes_nothing_else(plant.file, &plant.catalogue);
+    }
+}
+
+fn describes_nothing_else(file: &str, c: &Catalogue) {
+    let dbc = dbc(file);
     for m in &dbc.messages {
         let MessageId::Standard(raw) = m.id else {
             panic!("{}: extended ID", m.name)
@@ -220,9 +268,9 @@ fn dbc_describes_nothing_else_and_cycle_times_match() {
             protocol::FunctionCode::Rpdo(_) => i64::from(c.sync.period_us / 1000),
             _ => 0,
         };
-        assert_eq!(cycle, expected, "GenMsgCycleTime of {}", m.name);
+        assert_eq!(cycle, expected, "{file}: GenMsgCycleTime of {}", m.name);
     }
-    assert_eq!(dbc.messages.len(), 2 + 3 + 5 + 6 + 4);
+    assert_eq!(dbc.messages.len(), 2 + 3 + 5 + 6 + 4, "{file}");
 }
 
 #[test]
