@@ -1,6 +1,6 @@
 //! The streaming analyser: lines in, [`Report`] out.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::time::Duration;
 
 use crate::cycle::{CycleAnalyzer, CycleSpec};
@@ -234,7 +234,18 @@ pub struct Analyzer {
     first_ns: Option<u64>,
     last_ns: u64,
     only_iface: Option<Iface>,
+    /// Frames waiting to be analysed, in timestamp order (see [`REORDER_WINDOW_NS`]).
+    reorder: VecDeque<(u64, Iface, CanFrame)>,
+    /// The timestamp of the last frame taken out of `reorder`.
+    released_ns: Option<u64>,
 }
+
+/// How long a frame waits behind the newest one before it is analysed, in ns. candump on a
+/// host with several CPUs can receive two frames in the other order than their kernel
+/// timestamps (frames sent on two CPUs microseconds apart; seen on vcan: 16 µs); the
+/// timestamps say which cycle a frame belongs to, so frames are analysed in their order. A
+/// frame that comes later than this is analysed where it comes.
+pub const REORDER_WINDOW_NS: u64 = 1_000_000;
 
 impl Analyzer {
     /// An analyser with `config`.
@@ -275,6 +286,8 @@ impl Analyzer {
                 .as_deref()
                 .map(|name| Iface::new(name.as_bytes()).unwrap_or_default()),
             config,
+            reorder: VecDeque::new(),
+            released_ns: None,
         }
     }
 
@@ -331,6 +344,8 @@ impl Analyzer {
         match parse::parse_into(line, &mut record) {
             Ok(Parsed::Frame) => self.record(&record, self.line_no),
             Ok(Parsed::DropCount(drop)) => {
+                // The loss happened where the line is: after every frame before it.
+                self.flush_reorder();
                 self.input.capture_loss.events += 1;
                 self.input.capture_loss.frames_dropped += drop.dropped;
                 if self.input.capture_loss.examples.len() < EXAMPLES {
@@ -413,7 +428,62 @@ impl Analyzer {
         }
     }
 
+    /// Take a frame into timestamp order; analyse those more than [`REORDER_WINDOW_NS`] older
+    /// than the newest.
     fn frame(&mut self, iface: Iface, t_ns: u64, frame: &CanFrame) {
+        match self.reorder.back() {
+            // Later than the window: analysed where it comes.
+            _ if self.released_ns.is_some_and(|released| t_ns < released) => {
+                self.analyse(iface, t_ns, frame);
+                return;
+            }
+            // In order, the common case.
+            None => {}
+            Some(&(newest, ..)) if newest <= t_ns => {}
+            Some(_) => {
+                let at = self
+                    .reorder
+                    .iter()
+                    .rposition(|&(t, ..)| t <= t_ns)
+                    .map_or(0, |i| i + 1);
+                self.reorder.insert(at, (t_ns, iface, *frame));
+                self.input.reordered += 1;
+                return;
+            }
+        }
+        self.release_until(t_ns.saturating_sub(REORDER_WINDOW_NS));
+        self.reorder.push_back((t_ns, iface, *frame));
+    }
+
+    /// Analyse, oldest first, the waiting frames stamped before `t_ns`.
+    fn release_until(&mut self, t_ns: u64) {
+        if self.reorder.front().is_none_or(|&(t, ..)| t >= t_ns) {
+            return;
+        }
+        // Analysed in place, not copied out: the queue is put aside meanwhile.
+        let mut queue = std::mem::take(&mut self.reorder);
+        while let Some((t, iface, frame)) = queue.front() {
+            if *t >= t_ns {
+                break;
+            }
+            self.released_ns = Some(*t);
+            self.analyse(*iface, *t, frame);
+            queue.pop_front();
+        }
+        self.reorder = queue;
+    }
+
+    /// Analyse every waiting frame.
+    fn flush_reorder(&mut self) {
+        self.release_until(u64::MAX);
+        if let Some((t, iface, frame)) = self.reorder.pop_front() {
+            // Only a frame stamped u64::MAX ns is left.
+            self.released_ns = Some(t);
+            self.analyse(iface, t, &frame);
+        }
+    }
+
+    fn analyse(&mut self, iface: Iface, t_ns: u64, frame: &CanFrame) {
         if self.only_iface.is_some_and(|only| only != iface) {
             self.input.filtered += 1;
             return;
@@ -502,6 +572,7 @@ impl Analyzer {
             let delta = false;
             self.decide(delta);
         }
+        self.flush_reorder();
         self.input.timestamps = match self.delta {
             Some(true) => "delta",
             _ => "absolute",

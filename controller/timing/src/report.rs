@@ -30,6 +30,8 @@ pub struct InputReport {
     pub frames: u64,
     /// Frames of other interfaces than the one asked for.
     pub filtered: u64,
+    /// Frames that came after a later-stamped one and were put back in timestamp order.
+    pub reordered: u64,
     pub blank: u64,
     /// Comments and error-frame explanation lines.
     pub annotations: u64,
@@ -199,10 +201,12 @@ impl Report {
             "Input: {} lines, {} frames{}, {} malformed, {} blank/annotation; timestamps {}; {} s",
             i.lines,
             i.frames,
-            if i.filtered > 0 {
-                format!(" ({} of other interfaces skipped)", i.filtered)
-            } else {
-                String::new()
+            match (i.filtered, i.reordered) {
+                (0, 0) => String::new(),
+                (f, 0) => format!(" ({f} of other interfaces skipped)"),
+                (0, r) => format!(" ({r} put back in timestamp order)"),
+                (f, r) =>
+                    format!(" ({f} of other interfaces skipped, {r} put back in timestamp order)"),
             },
             i.malformed,
             i.blank + i.annotations,

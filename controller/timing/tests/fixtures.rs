@@ -221,6 +221,27 @@ fn missing_encoder_frame() {
     assert_eq!(stream(c, 0x201).missing, 0);
 }
 
+/// 0x183 of the cycle of counter 2, stamped 16 µs before SYNC 3, reached the log just after
+/// it (two CPUs on vcan): analysed in timestamp order it is in its own cycle, and nothing is
+/// missing or duplicated.
+#[test]
+fn frames_are_analysed_in_timestamp_order() {
+    let r = analyse("reordered.log");
+    assert_eq!(r.input.reordered, 1);
+    let c = cycle(&r);
+    let encoder = stream(c, 0x183);
+    assert_eq!(
+        (
+            encoder.cycles,
+            encoder.received,
+            encoder.missing,
+            encoder.duplicates
+        ),
+        (4, 4, 0, 0)
+    );
+    assert_eq!(analyse("missing_encoder.log").input.reordered, 0);
+}
+
 /// Two commands in the cycle of counter 1: one duplicate; the latency is the first one's.
 #[test]
 fn duplicate_commands() {
