@@ -1,6 +1,6 @@
 //! The slave node: NMT state machine, SDO server, heartbeats, PDO scheduling, EMCY.
 
-use std::cell::Cell;
+use std::cell::RefCell;
 use std::time::Duration;
 
 use embedded_can::Frame;
@@ -20,6 +20,7 @@ use crate::heartbeat::{Consumer, ConsumerEvent, Producer, check_consumer_entry};
 use crate::od::{ObjectDictionary, OdError, Value};
 use crate::pdo::{self, Direction, PdoParams};
 use crate::sdo;
+use protocol::pdo::PdoMapping;
 
 /// Something the device application must know about.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -179,50 +180,80 @@ pub struct Slave<D> {
     counters: Counters,
 }
 
-/// The communication parameters of PDOs 1..=[`MAX_PDOS`] in both directions, as last read
-/// from the dictionary, and the dictionary's communication generation they were read at: the
-/// node looks them up on every frame and timer, and they change only when the master
-/// configures the node.
-#[derive(Debug, Clone)]
+/// The communication parameters and mappings of PDOs 1..=[`MAX_PDOS`] in both directions, as
+/// last read from the dictionary, and the dictionary's communication generation they were
+/// read at: the node looks them up on every frame and timer, and they change only when the
+/// master configures the node.
+#[derive(Debug, Clone, Default)]
 struct ParamCache {
-    generation: Cell<Option<u64>>,
-    transmit: Cell<[Result<PdoParams, OdError>; MAX_PDOS as usize]>,
-    receive: Cell<[Result<PdoParams, OdError>; MAX_PDOS as usize]>,
+    table: RefCell<Option<(u64, PdoTable)>>,
 }
 
-impl Default for ParamCache {
-    fn default() -> Self {
-        ParamCache {
-            generation: Cell::new(None),
-            transmit: Cell::new([Err(OdError::NoObject); MAX_PDOS as usize]),
-            receive: Cell::new([Err(OdError::NoObject); MAX_PDOS as usize]),
-        }
-    }
+#[derive(Debug, Clone, Copy)]
+struct PdoTable {
+    transmit: [PdoEntry; MAX_PDOS as usize],
+    receive: [PdoEntry; MAX_PDOS as usize],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PdoEntry {
+    params: Result<PdoParams, OdError>,
+    mapping: Result<PdoMapping, OdError>,
 }
 
 impl ParamCache {
+    /// The entry of PDO `n`, read again from `od` if its communication area changed.
+    fn entry(&self, od: &impl ObjectDictionary, direction: Direction, n: u16) -> PdoEntry {
+        let generation = od.communication_generation();
+        let mut table = self.table.borrow_mut();
+        let pdos = match &mut *table {
+            Some((g, pdos)) if *g == generation => pdos,
+            slot => {
+                let read = |direction| {
+                    std::array::from_fn(|i| {
+                        let n = i as u16 + 1;
+                        PdoEntry {
+                            params: pdo::params(od, direction, n),
+                            mapping: pdo::mapping(od, direction, n),
+                        }
+                    })
+                };
+                let pdos = PdoTable {
+                    transmit: read(Direction::Transmit),
+                    receive: read(Direction::Receive),
+                };
+                &mut slot.insert((generation, pdos)).1
+            }
+        };
+        let all = match direction {
+            Direction::Transmit => &pdos.transmit,
+            Direction::Receive => &pdos.receive,
+        };
+        usize::from(n)
+            .checked_sub(1)
+            .and_then(|i| all.get(i).copied())
+            .unwrap_or(PdoEntry {
+                params: Err(OdError::NoObject),
+                mapping: Err(OdError::NoObject),
+            })
+    }
+
     fn get(
         &self,
         od: &impl ObjectDictionary,
         direction: Direction,
         n: u16,
     ) -> Result<PdoParams, OdError> {
-        let generation = od.communication_generation();
-        if self.generation.get() != Some(generation) {
-            let read =
-                |direction| std::array::from_fn(|i| pdo::params(od, direction, i as u16 + 1));
-            self.transmit.set(read(Direction::Transmit));
-            self.receive.set(read(Direction::Receive));
-            self.generation.set(Some(generation));
-        }
-        let all = match direction {
-            Direction::Transmit => self.transmit.get(),
-            Direction::Receive => self.receive.get(),
-        };
-        usize::from(n)
-            .checked_sub(1)
-            .and_then(|i| all.get(i).copied())
-            .unwrap_or(Err(OdError::NoObject))
+        self.entry(od, direction, n).params
+    }
+
+    fn mapping(
+        &self,
+        od: &impl ObjectDictionary,
+        direction: Direction,
+        n: u16,
+    ) -> Result<PdoMapping, OdError> {
+        self.entry(od, direction, n).mapping
     }
 }
 
@@ -597,7 +628,9 @@ impl<D: ObjectDictionary> Slave<D> {
         if frame.is_remote_frame() {
             return self.malformed();
         }
-        let result = pdo::mapping(&self.od, Direction::Receive, n)
+        let result = self
+            .params
+            .mapping(&self.od, Direction::Receive, n)
             .and_then(|mapping| pdo::unpack(&mut self.od, &mapping, frame.data()));
         let mut out = Output::with(Disposition::Consumed);
         match result {
@@ -723,7 +756,7 @@ impl<D: ObjectDictionary> Slave<D> {
         if !params.valid || !self.state.pdo_allowed() {
             return Err(OdError::DeviceState);
         }
-        let mapping = pdo::mapping(&self.od, Direction::Transmit, n)?;
+        let mapping = self.params.mapping(&self.od, Direction::Transmit, n)?;
         let data = pdo::pack(&self.od, &mapping)?;
         protocol::frame::fd(params.cob_id, &data).ok_or(OdError::PdoTooLong)
     }
