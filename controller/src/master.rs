@@ -202,6 +202,16 @@ pub struct Heartbeat {
 }
 
 impl<B: Bus> SdoClient<'_, B> {
+    async fn send(&mut self, frame: &Frame) -> Result<(), MasterError> {
+        self.bus
+            .send(frame)
+            .await
+            .map_err(|source| MasterError::Bus {
+                iface: self.bus.name().to_string(),
+                source,
+            })
+    }
+
     /// Write `data` to `addr` of `node`.
     ///
     /// # Errors
@@ -258,13 +268,7 @@ impl<B: Bus> SdoClient<'_, B> {
         let addr = request.addr();
         let iface = self.bus.name().to_string();
         let frame: Frame = request.to_frame(node);
-        self.bus
-            .send(&frame)
-            .await
-            .map_err(|source| MasterError::Bus {
-                iface: iface.clone(),
-                source,
-            })?;
+        self.send(&frame).await?;
         let deadline = Instant::now() + self.timeout;
         loop {
             let wake = self.heartbeat.map_or(deadline, |h| h.next.min(deadline));
@@ -273,13 +277,7 @@ impl<B: Bus> SdoClient<'_, B> {
                     if let Some(h) = self.heartbeat.as_mut() {
                         h.next += h.period;
                         let frame = h.frame;
-                        self.bus
-                            .send(&frame)
-                            .await
-                            .map_err(|source| MasterError::Bus {
-                                iface: iface.clone(),
-                                source,
-                            })?;
+                        self.send(&frame).await?;
                     }
                     continue;
                 }
