@@ -292,17 +292,28 @@ impl fmt::Debug for Frame {
     }
 }
 
-/// A receive time: the duration since the UNIX epoch (1970-01-01 UTC).
+/// A receive time: the duration since the UNIX epoch (1970-01-01 UTC), to the nanosecond.
 ///
 /// SocketCAN gives the kernel's `SO_TIMESTAMPNS` time; the simulated bus gives its configured
-/// epoch plus the virtual time elapsed since the bus was created.
+/// epoch plus the virtual time elapsed since the bus was created. Held as nanoseconds (good until
+/// the year 2554; later times saturate), so comparing and offsetting stamps is integer arithmetic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
-pub struct Timestamp(Duration);
+pub struct Timestamp(u64);
+
+/// Nanoseconds of a duration, saturating at `u64::MAX`.
+fn nanos(duration: Duration) -> u64 {
+    u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX)
+}
 
 impl Timestamp {
     /// A timestamp `since_epoch` after the UNIX epoch.
-    pub const fn new(since_epoch: Duration) -> Self {
-        Timestamp(since_epoch)
+    pub fn new(since_epoch: Duration) -> Self {
+        Timestamp(nanos(since_epoch))
+    }
+
+    /// A timestamp `nanos` nanoseconds after the UNIX epoch.
+    pub const fn from_nanos(nanos: u64) -> Self {
+        Timestamp(nanos)
     }
 
     /// The current wall-clock time.
@@ -312,37 +323,48 @@ impl Timestamp {
 
     /// A wall-clock time; times before the epoch clamp to the epoch.
     pub fn from_system_time(time: SystemTime) -> Self {
-        Timestamp(time.duration_since(UNIX_EPOCH).unwrap_or_default())
+        Timestamp::new(time.duration_since(UNIX_EPOCH).unwrap_or_default())
     }
 
     /// The duration since the UNIX epoch.
     pub const fn since_epoch(self) -> Duration {
+        Duration::from_nanos(self.0)
+    }
+
+    /// Nanoseconds since the UNIX epoch.
+    pub const fn as_nanos(self) -> u64 {
         self.0
     }
 
     /// Seconds since the UNIX epoch as a float (loses precision below ~0.1 µs).
     pub fn as_secs_f64(self) -> f64 {
-        self.0.as_secs_f64()
+        self.since_epoch().as_secs_f64()
     }
 
     /// The time from `earlier` to `self`, zero if `earlier` is later.
-    pub fn saturating_since(self, earlier: Timestamp) -> Duration {
-        self.0.saturating_sub(earlier.0)
+    pub const fn saturating_since(self, earlier: Timestamp) -> Duration {
+        Duration::from_nanos(self.0.saturating_sub(earlier.0))
     }
 }
 
 impl core::ops::Add<Duration> for Timestamp {
     type Output = Timestamp;
 
+    /// Saturates at the last representable instant.
     fn add(self, rhs: Duration) -> Timestamp {
-        Timestamp(self.0 + rhs)
+        Timestamp(self.0.saturating_add(nanos(rhs)))
     }
 }
 
 /// `seconds.microseconds`, as candump prints it.
 impl fmt::Display for Timestamp {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}.{:06}", self.0.as_secs(), self.0.subsec_micros())
+        write!(
+            f,
+            "{}.{:06}",
+            self.0 / 1_000_000_000,
+            self.0 % 1_000_000_000 / 1_000
+        )
     }
 }
 

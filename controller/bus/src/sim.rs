@@ -177,6 +177,14 @@ impl SimFaults {
     }
 }
 
+/// A bus-off period `(start, end)` on the bus's timeline.
+fn bus_off_window(faults: &SimFaults) -> Option<(Nanos, Nanos)> {
+    faults.bus_off.map(|(start, duration)| {
+        let start = nanos(start);
+        (start, start + nanos(duration))
+    })
+}
+
 /// Per-port counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct PortStats {
@@ -321,16 +329,24 @@ enum Event {
     Restarted,
 }
 
+/// Virtual time on a bus's own timeline: nanoseconds since the bus was created.
+type Nanos = u64;
+
+/// Nanoseconds of a duration, saturating (every duration the bus takes is cut to [`LONGEST`]).
+fn nanos(duration: Duration) -> Nanos {
+    Nanos::try_from(duration.as_nanos()).unwrap_or(Nanos::MAX)
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Item {
-    at: Instant,
+    at: Nanos,
     event: Event,
 }
 
 #[derive(Debug)]
 struct Pending {
     frame: Frame,
-    enqueued: Instant,
+    enqueued: Nanos,
 }
 
 #[derive(Debug)]
@@ -343,11 +359,11 @@ struct PortState {
     notices: VecDeque<Item>,
     filters: Option<Vec<Filter>>,
     /// Time of the latest item handed to this port's owner: its sends are caused no earlier.
-    causal: Instant,
+    causal: Nanos,
     /// Time of the latest item queued for this port (keeps jittered deliveries in order).
-    last_at: Instant,
+    last_at: Nanos,
     /// Time of the latest frame this port sent (a backdated send never goes before it).
-    last_sent: Instant,
+    last_sent: Nanos,
     stats: PortStats,
     /// The task waiting in `recv`, if any.
     waker: Option<Waker>,
@@ -360,7 +376,7 @@ impl PortState {
         }
     }
 
-    fn next_time(&self) -> Option<Instant> {
+    fn next_time(&self) -> Option<Nanos> {
         match (self.rx.front(), self.notices.front()) {
             (Some(frame), Some(notice)) => Some(frame.at.min(notice.at)),
             (Some(item), None) | (None, Some(item)) => Some(item.at),
@@ -382,7 +398,7 @@ enum Wait {
     /// Let the receivers of a delivery react, then step again.
     Quiesce,
     /// Sleep until this instant (or a new frame).
-    Until(Instant),
+    Until(Nanos),
     /// Nothing queued: wait for a frame.
     Idle,
     /// The bus was shut down.
@@ -394,22 +410,27 @@ struct State {
     fd: bool,
     bitrate: u32,
     data_bitrate: u32,
-    lookahead: Duration,
+    lookahead: Nanos,
     rx_capacity: usize,
     tx_capacity: usize,
     tap_capacity: usize,
-    epoch: Duration,
+    /// The receive timestamp of `created`.
+    epoch: Timestamp,
     created: Instant,
     faults: SimFaults,
+    /// `faults.bus_off` on this bus's timeline.
+    bus_off: Option<(Nanos, Nanos)>,
+    /// The intermission at the nominal bit rate.
+    intermission: Nanos,
     rng: ChaCha8Rng,
     ports: Vec<PortState>,
     taps: Vec<TapQueue>,
     /// The bus is free (intermission over) from this instant.
-    free_at: Instant,
+    free_at: Nanos,
     /// Latest time of an item delivered by the bus task; a later transmission waits until it is
     /// visible, so its receiver can answer first.
-    last_delivery: Option<Instant>,
-    busy: Duration,
+    last_delivery: Option<Nanos>,
+    busy: Nanos,
     frames: u64,
     corrupted: u64,
     dropped: u64,
@@ -425,7 +446,7 @@ struct State {
     /// Something changed since the bus task last stepped.
     driver_dirty: bool,
     /// The latest clock reading taken under the lock (the clock never reads earlier).
-    clock_floor: Instant,
+    clock_floor: Nanos,
 }
 
 impl State {
@@ -436,42 +457,48 @@ impl State {
         }
     }
 
-    fn timestamp(&self, at: Instant) -> Timestamp {
-        Timestamp::new(self.epoch + at.saturating_duration_since(self.created))
+    fn timestamp(&self, at: Nanos) -> Timestamp {
+        Timestamp::from_nanos(self.epoch.as_nanos().saturating_add(at))
     }
 
-    /// The instant of a receive timestamp (the creation instant for one before it).
-    fn instant(&self, timestamp: Timestamp) -> Instant {
-        self.created
-            + timestamp
-                .since_epoch()
-                .saturating_sub(self.epoch)
-                .min(LONGEST)
+    /// The time of a receive timestamp (the creation instant for one before it).
+    fn time_of(&self, timestamp: Timestamp) -> Nanos {
+        timestamp
+            .as_nanos()
+            .saturating_sub(self.epoch.as_nanos())
+            .min(nanos(LONGEST))
+    }
+
+    /// The clock's reading on this bus's timeline.
+    fn clock(&mut self) -> Nanos {
+        let now = nanos(Instant::now().saturating_duration_since(self.created));
+        self.clock_floor = self.clock_floor.max(now);
+        self.clock_floor
+    }
+
+    /// The clock instant of a time on this bus's timeline.
+    fn instant(&self, t: Nanos) -> Instant {
+        self.created + Duration::from_nanos(t)
     }
 
     /// Whether an event at `t` may be acted on when the clock reads `now`.
-    fn processable(&self, t: Instant, now: Instant) -> bool {
+    fn processable(&self, t: Nanos, now: Nanos) -> bool {
         t <= now || t < now + self.lookahead
     }
 
     /// The earliest clock reading at which an event at `t` becomes processable.
-    fn wake_target(&self, t: Instant) -> Instant {
-        if self.lookahead.is_zero() {
-            t
-        } else {
-            t.checked_sub(self.lookahead)
-                .map_or(t, |early| early + Duration::from_nanos(1))
+    fn wake_target(&self, t: Nanos) -> Nanos {
+        match t.checked_sub(self.lookahead) {
+            Some(early) if self.lookahead > 0 => early + 1,
+            _ => t,
         }
     }
 
-    fn bus_off_window(&self) -> Option<(Instant, Instant)> {
-        self.faults.bus_off.map(|(start, duration)| {
-            let start = self.created + start;
-            (start, start + duration)
-        })
+    fn bus_off_window(&self) -> Option<(Nanos, Nanos)> {
+        self.bus_off
     }
 
-    fn in_bus_off(&self, t: Instant) -> bool {
+    fn in_bus_off(&self, t: Nanos) -> bool {
         self.bus_off_window()
             .is_some_and(|(start, end)| start <= t && t < end)
     }
@@ -481,7 +508,7 @@ impl State {
         probability > 0.0 && self.rng.random::<f64>() < probability
     }
 
-    fn notices_from(&self, now: Instant) -> Vec<Item> {
+    fn notices_from(&self, now: Nanos) -> Vec<Item> {
         match self.bus_off_window() {
             Some((start, end)) if end > now => {
                 let mut notices = Vec::with_capacity(2);
@@ -529,7 +556,7 @@ impl State {
 
     /// Hands `frame` from port `sender`, ending at `eof`, to every other port that accepts it.
     /// Returns whether anyone got it.
-    fn deliver(&mut self, sender: usize, frame: &Frame, eof: Instant) -> bool {
+    fn deliver(&mut self, sender: usize, frame: &Frame, eof: Nanos) -> bool {
         let State {
             ports,
             rng,
@@ -550,9 +577,9 @@ impl State {
                 port.stats.rx_overruns += 1;
                 continue;
             }
-            let mut at = eof + faults.extra_delay;
+            let mut at = eof + nanos(faults.extra_delay);
             if !faults.delay_jitter.is_zero() {
-                at += faults.delay_jitter.mul_f64(rng.random::<f64>());
+                at += nanos(faults.delay_jitter.mul_f64(rng.random::<f64>()));
             }
             at = at.max(port.last_at);
             port.last_at = at;
@@ -568,12 +595,10 @@ impl State {
     }
 
     /// Puts a frame on the wire from `sender`, starting at `start`; returns whether anyone got it.
-    fn transmit(&mut self, sender: usize, frame: Frame, start: Instant) -> bool {
+    fn transmit(&mut self, sender: usize, frame: Frame, start: Nanos) -> bool {
         let bits = frame.bits(protocol::bits::Stuffing::Exact);
-        let on_bus = bits.duration(self.bitrate, self.data_bitrate_or_nominal());
-        let intermission =
-            protocol::bits::bit_time(protocol::bits::INTERMISSION_BITS, self.bitrate);
-        let eof = start + on_bus.saturating_sub(intermission);
+        let on_bus = nanos(bits.duration(self.bitrate, self.data_bitrate_or_nominal()));
+        let eof = start + on_bus.saturating_sub(self.intermission);
         self.free_at = start + on_bus;
 
         // A bus-off that begins while the frame is on the wire destroys it.
@@ -615,7 +640,7 @@ impl State {
     }
 
     /// The start of the next transmission and the winning port, from the queue heads.
-    fn next_transmission(&self) -> Option<(Instant, usize)> {
+    fn next_transmission(&self) -> Option<(Nanos, usize)> {
         let earliest = self
             .ports
             .iter()
@@ -636,7 +661,7 @@ impl State {
     }
 
     /// Transmits everything that is settled at `now`; says what to wait for next.
-    fn step(&mut self, now: Instant) -> Wait {
+    fn step(&mut self, now: Nanos) -> Wait {
         if self.closed {
             return Wait::Closed;
         }
@@ -668,18 +693,18 @@ impl State {
         }
     }
 
-    fn ports_last_at(&self) -> Instant {
+    fn ports_last_at(&self) -> Nanos {
         self.ports
             .iter()
             .map(|port| port.last_at)
             .max()
-            .unwrap_or(self.created)
+            .unwrap_or(0)
     }
 
-    fn stats(&self, now: Instant) -> SimStats {
+    fn stats(&mut self) -> SimStats {
         SimStats {
-            elapsed: now.saturating_duration_since(self.created),
-            busy: self.busy,
+            elapsed: Duration::from_nanos(self.clock()),
+            busy: Duration::from_nanos(self.busy),
             frames: self.frames,
             corrupted: self.corrupted,
             dropped: self.dropped,
@@ -757,8 +782,7 @@ async fn drive(inner: Arc<Inner>) {
         let wait = {
             let mut state = inner.lock();
             state.driver_dirty = false;
-            let now = Instant::now();
-            state.clock_floor = state.clock_floor.max(now);
+            let now = state.clock();
             let wait = state.step(now);
             if state.taps_waiting && !matches!(wait, Wait::Quiesce) {
                 state.wake_taps();
@@ -768,6 +792,7 @@ async fn drive(inner: Arc<Inner>) {
         match wait {
             Wait::Quiesce => {}
             Wait::Until(at) => {
+                let at = inner.lock().instant(at);
                 let timer = timer.get_or_insert_with(|| Box::pin(tokio::time::sleep_until(at)));
                 if timer.deadline() != at {
                     timer.as_mut().reset(at);
@@ -801,24 +826,30 @@ impl SimBus {
     /// A new bus with no ports.
     pub fn new(config: SimConfig) -> SimBus {
         let created = Instant::now();
+        let faults = config.faults.bounded();
         let state = State {
             ideal: config.is_ideal(),
             fd: config.fd,
             bitrate: config.bitrate,
             data_bitrate: config.data_bitrate,
-            lookahead: config.lookahead.min(Duration::from_secs(1)),
+            lookahead: nanos(config.lookahead.min(Duration::from_secs(1))),
             rx_capacity: config.rx_capacity.max(1),
             tx_capacity: config.tx_capacity.max(1),
             tap_capacity: config.tap_capacity.max(1),
-            epoch: config.epoch,
+            epoch: Timestamp::new(config.epoch),
             created,
-            faults: config.faults.bounded(),
+            bus_off: bus_off_window(&faults),
+            intermission: nanos(protocol::bits::bit_time(
+                protocol::bits::INTERMISSION_BITS,
+                config.bitrate,
+            )),
+            faults,
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             ports: Vec::new(),
             taps: Vec::new(),
-            free_at: created,
+            free_at: 0,
             last_delivery: None,
-            busy: Duration::ZERO,
+            busy: 0,
             frames: 0,
             corrupted: 0,
             dropped: 0,
@@ -829,7 +860,7 @@ impl SimBus {
             driver: None,
             driver_waker: None,
             driver_dirty: false,
-            clock_floor: created,
+            clock_floor: 0,
         };
         SimBus {
             handle: Arc::new(Handle {
@@ -850,7 +881,7 @@ impl SimBus {
     pub fn port(&self, name: impl Into<String>) -> SimPort {
         let name = name.into();
         let mut state = self.handle.inner.lock();
-        let now = Instant::now();
+        let now = state.clock();
         let notices = state.notices_from(now).into();
         let index = state.ports.len();
         state.ports.push(PortState {
@@ -890,15 +921,16 @@ impl SimBus {
 
     /// Counters so far.
     pub fn stats(&self) -> SimStats {
-        self.handle.inner.lock().stats(Instant::now())
+        self.handle.inner.lock().stats()
     }
 
     /// Replaces the injected faults. A bus-off period is measured from the bus's creation; its
     /// notices are rescheduled for every port.
     pub fn set_faults(&self, faults: SimFaults) {
         let mut state = self.handle.inner.lock();
-        let now = Instant::now();
+        let now = state.clock();
         state.faults = faults.bounded();
+        state.bus_off = bus_off_window(&state.faults);
         let notices = state.notices_from(now);
         for port in &mut state.ports {
             port.notices.retain(|notice| notice.at <= now);
@@ -909,8 +941,9 @@ impl SimBus {
 
     /// The current virtual time as a receive timestamp.
     pub fn now(&self) -> Timestamp {
-        let state = self.handle.inner.lock();
-        state.timestamp(Instant::now())
+        let mut state = self.handle.inner.lock();
+        let now = state.clock();
+        state.timestamp(now)
     }
 
     /// Shuts the bus down: every `send` and `recv` returns [`Error::Closed`] from now on.
@@ -972,8 +1005,7 @@ impl SimPort {
         // Most items are due by the last clock reading anyone took; read the clock only if not.
         let due = next.filter(|&at| {
             state.processable(at, state.clock_floor) || {
-                let now = Instant::now();
-                state.clock_floor = state.clock_floor.max(now);
+                let now = state.clock();
                 state.processable(at, now)
             }
         });
@@ -985,7 +1017,7 @@ impl SimPort {
                 }
             }
             return match next {
-                Some(at) => Poll::Later(state.wake_target(at)),
+                Some(at) => Poll::Later(state.instant(state.wake_target(at))),
                 None => Poll::Empty,
             };
         };
@@ -1024,13 +1056,12 @@ impl SimPort {
         // order on the wire and in the taps).
         let backdated = at
             .filter(|_| state.ideal)
-            .map(|at| state.instant(at).max(state.ports[index].last_sent));
+            .map(|at| state.time_of(at).max(state.ports[index].last_sent));
         let enqueued = match backdated {
             // Already passed by the last clock reading: no need to read the clock again.
             Some(at) if at <= state.clock_floor.max(causal) => at,
             _ => {
-                let now = Instant::now();
-                state.clock_floor = state.clock_floor.max(now);
+                let now = state.clock();
                 let enqueued = now.max(causal);
                 backdated.map_or(enqueued, |at| at.min(enqueued))
             }
@@ -1170,8 +1201,8 @@ impl Bus for SimPort {
     }
 
     fn now(&self) -> Timestamp {
-        let state = self.handle.inner.lock();
-        let now = Instant::now().max(state.ports[self.index].causal);
+        let mut state = self.handle.inner.lock();
+        let now = state.clock().max(state.ports[self.index].causal);
         state.timestamp(now)
     }
 }
