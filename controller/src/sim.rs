@@ -97,7 +97,9 @@ pub fn run(config: &rig::Config, options: &SimOptions) -> Result<SimOutcome, Sim
         .enable_time()
         .start_paused(!options.realtime)
         .build()?;
-    runtime.block_on(run_async(config, plan, options))
+    // Boxed: the runtime moves the future's `Poll` output at every poll, pending or not.
+    let outcome = runtime.block_on(async { run_async(config, plan, options).await.map(Box::new) });
+    outcome.map(|outcome| *outcome)
 }
 
 /// The simulated run inside a tokio runtime (paused or not, as the caller chose).
@@ -230,20 +232,26 @@ pub async fn run_async(
         v
     });
 
-    let mut recorder = Recorder::Memory(Vec::new());
     let run_options = RunOptions {
         duration: Some(Duration::from_secs_f64(config.scenario.duration_s)),
         dry_run: options.dry_run,
     };
-    let report = node::run(
-        control.port("controller"),
-        config,
-        plan.clone(),
-        run_options,
-        &mut recorder,
-        stopped(stop_rx.clone()),
-    )
-    .await;
+    // A task like the emulators, not the future the runtime blocks on: the runtime polls that
+    // one only between batches of tasks, so the simulated bus would wait for it with a whole
+    // runtime turn after every frame it receives.
+    let controller = tokio::spawn({
+        let (port, config, plan) = (control.port("controller"), config.clone(), plan.clone());
+        let stop = stopped(stop_rx.clone());
+        async move {
+            let mut recorder = Recorder::Memory(Vec::new());
+            let report = node::run(port, &config, plan, run_options, &mut recorder, stop).await;
+            (report, recorder)
+        }
+    });
+    let (report, recorder) = controller.await.map_err(|e| SimError::Node {
+        node: "controller",
+        reason: e.to_string(),
+    })?;
     let elapsed = created.elapsed();
     // Let the emulators see the last commands, then end them.
     let _ = stop_tx.send(true);

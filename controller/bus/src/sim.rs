@@ -39,7 +39,13 @@
 //!
 //! * a single bus task decides transmissions. It works only when every other task is idle
 //!   (`yield_now`, which the current-thread scheduler resumes once its run queue is empty), so
-//!   all frames queued at one instant arbitrate together;
+//!   all frames queued at one instant arbitrate together. After a delivery it is enough that the
+//!   tasks the delivery woke have run and wait in `recv` again: the bus task then re-queues itself
+//!   behind them instead (a runtime turn saved per frame). A frame sent at that instant by a task
+//!   that a receiver woke by other means (a channel, say) may therefore miss the instant's
+//!   arbitration: a node should receive and send on its own port, in its own task. The future a
+//!   runtime blocks on is polled only between batches of tasks, so for a receiver there the bus
+//!   falls back to `yield_now` (correct, but slower: run nodes as spawned tasks);
 //! * with [`SimConfig::lookahead`] (1 ms, the tokio timer granularity) it transmits, at clock tick
 //!   `t`, frames that start before `t + 1 ms` — no task can wake before the next tick, so nothing
 //!   can still arrive to contend — and delivers them right away, stamped with their exact times;
@@ -773,12 +779,49 @@ fn poll_driver_wait(
     }
 }
 
+/// Whether every attached port's owner waits in `recv` on it again: every task this bus woke
+/// has run, reacted and gone back to waiting.
+fn receivers_waiting(inner: &Inner) -> bool {
+    inner
+        .lock()
+        .ports
+        .iter()
+        .all(|port| !port.attached || port.waker.is_some())
+}
+
+/// Resumed once the tasks woken before this call have been polled: re-queued behind them, not
+/// deferred until the whole runtime is idle as [`tokio::task::yield_now`] is.
+async fn requeue() {
+    let mut queued = false;
+    poll_fn(|cx| {
+        if queued {
+            TaskPoll::Ready(())
+        } else {
+            queued = true;
+            cx.waker().wake_by_ref();
+            TaskPoll::Pending
+        }
+    })
+    .await;
+}
+
 async fn drive(inner: Arc<Inner>) {
     let mut timer: Option<Pin<Box<Sleep>>> = None;
+    let mut delivered = false;
     loop {
-        // Resumed once the scheduler has run every other ready task: whatever was sent at this
-        // instant is queued now.
-        tokio::task::yield_now().await;
+        // Resumed once whatever may still be sent at this instant is queued. After a delivery
+        // it is enough that the receivers it woke have run and wait again (the common case,
+        // and cheap: no runtime turn); otherwise, or when one of them is busy elsewhere, the
+        // scheduler must have run every other ready task (`yield_now`, resumed once the run
+        // queue is empty).
+        if !delivered
+            || !{
+                requeue().await;
+                receivers_waiting(&inner)
+            }
+        {
+            tokio::task::yield_now().await;
+        }
         let wait = {
             let mut state = inner.lock();
             state.driver_dirty = false;
@@ -789,6 +832,7 @@ async fn drive(inner: Arc<Inner>) {
             }
             wait
         };
+        delivered = matches!(wait, Wait::Quiesce);
         match wait {
             Wait::Quiesce => {}
             Wait::Until(at) => {
