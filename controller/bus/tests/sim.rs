@@ -92,6 +92,50 @@ async fn lower_identifier_wins_arbitration_and_queues_are_fifo() {
     assert!(end > 0);
 }
 
+/// Nodes that answer a frame at once, one straight away and one after asking another task
+/// (away from its port meanwhile): both answers arbitrate against the frame queued before them.
+#[tokio::test(start_paused = true)]
+async fn answers_arbitrate_with_frames_queued_before_them() {
+    let sim = SimBus::new(SimConfig::default());
+    let mut master = sim.port("master");
+    let mut quick = sim.port("quick");
+    let mut busy = sim.port("busy");
+    let mut tap = sim.tap();
+    let quick = tokio::spawn(async move {
+        recv_frame(&mut quick).await;
+        quick.send(&frame(0x181, &[1])).await.unwrap();
+        // Waits in `recv` again, as a node does.
+        recv_within(&mut quick, Duration::from_millis(5)).await;
+    });
+    let (ask, mut asked) = tokio::sync::mpsc::channel::<tokio::sync::oneshot::Sender<u8>>(1);
+    let helper = tokio::spawn(async move {
+        while let Some(reply) = asked.recv().await {
+            let _ = reply.send(2);
+        }
+    });
+    let busy = tokio::spawn(async move {
+        recv_frame(&mut busy).await;
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        ask.send(reply).await.unwrap();
+        let byte = answer.await.unwrap();
+        busy.send(&frame(0x182, &[byte])).await.unwrap();
+        recv_within(&mut busy, Duration::from_millis(5)).await;
+    });
+    tokio::task::yield_now().await;
+    // The SYNC, and behind it in the same queue a frame that contends with the answers.
+    master.send(&frame(0x080, &[1])).await.unwrap();
+    master.send(&frame(0x300, &[3])).await.unwrap();
+    quick.await.unwrap();
+    busy.await.unwrap();
+    helper.await.unwrap();
+    let mut order = Vec::new();
+    for _ in 0..4 {
+        let record = timeout(Duration::from_secs(1), tap.recv()).await;
+        order.push(record.unwrap().unwrap().frame.raw_id());
+    }
+    assert_eq!(order, [0x080, 0x181, 0x182, 0x300]);
+}
+
 #[tokio::test(start_paused = true)]
 async fn later_frames_wait_for_the_bus_and_then_arbitrate() {
     let sim = SimBus::new(SimConfig::classic("vcan0", 50_000));
