@@ -38,7 +38,7 @@ use protocol::heartbeat::{HeartbeatRepr, NmtState, Reset};
 use protocol::od::{self, ObjectAddr};
 use protocol::plant_link::{PlantState, flags};
 use slave::od::Value;
-use slave::{Disposition, Event, Slave};
+use slave::{Disposition, Event, Events, Slave};
 
 use crate::od::{DriveDictionary, DriveSetup, to_units_i32};
 use crate::physics::{Plant, Simulator, StepReport};
@@ -60,6 +60,14 @@ impl<F> Default for Output<F> {
             frames: Vec::new(),
             plant: Vec::new(),
         }
+    }
+}
+
+impl<F> Output<F> {
+    /// Empty, keeping the buffers (a loop reuses one output for every call).
+    pub fn clear(&mut self) {
+        self.frames.clear();
+        self.plant.clear();
     }
 }
 
@@ -241,39 +249,34 @@ impl DriveNode {
         }
     }
 
-    /// Boot: the boot-up message, pre-operational, CiA 402 Switch on disabled.
-    pub fn boot<F: Frame>(&mut self, now: Duration) -> Output<F> {
-        let mut out = Output::default();
-        self.advance(now, &mut out);
+    /// Boot: the boot-up message, pre-operational, CiA 402 Switch on disabled. What it
+    /// produces is appended to `out`, as for every call of the node.
+    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        self.advance(now, out);
         let core = self.slave.boot::<F>(now);
         out.frames.extend(core.frames);
         self.init_cia402();
-        self.handle_events(core.events, &mut out);
+        self.handle_events(core.events, out);
         self.refresh_process_values();
-        out
     }
 
     /// Process one received frame at `now` (the time since the node's start it arrived).
-    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
-        let mut out = Output::default();
-        self.advance(now, &mut out);
+    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut Output<F>) {
+        self.advance(now, out);
         let core = self.slave.handle_frame(now, frame);
         if core.disposition == Disposition::NotMine {
             self.classify_foreign(frame);
         }
         out.frames.extend(core.frames);
-        self.handle_events(core.events, &mut out);
+        self.handle_events(core.events, out);
         self.refresh_process_values();
-        out
     }
 
     /// Run the timers and the physics up to `now`.
-    pub fn poll<F: Frame>(&mut self, now: Duration) -> Output<F> {
-        let mut out = Output::default();
-        self.advance(now, &mut out);
-        self.poll_slave(now, &mut out);
+    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        self.advance(now, out);
+        self.poll_slave(now, out);
         self.refresh_process_values();
-        out
     }
 
     fn poll_slave<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
@@ -310,9 +313,8 @@ impl DriveNode {
 
     /// Power down at `now`: stop the axis, publish the last state, send a last heartbeat that
     /// reports the node stopped.
-    pub fn shutdown<F: Frame>(&mut self, now: Duration) -> Output<F> {
-        let mut out = Output::default();
-        self.advance(now, &mut out);
+    pub fn shutdown<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        self.advance(now, out);
         self.state = State::SwitchOnDisabled;
         self.demand = 0.0;
         self.setpoint = 0.0;
@@ -326,7 +328,6 @@ impl DriveNode {
             }
             .to_frame(),
         );
-        out
     }
 
     // --- physics -------------------------------------------------------------------------
@@ -591,8 +592,11 @@ impl DriveNode {
 
     // --- events of the slave core ----------------------------------------------------------
 
-    fn handle_events<F: Frame>(&mut self, events: Vec<Event>, out: &mut Output<F>) {
+    fn handle_events<F: Frame>(&mut self, events: Events, out: &mut Output<F>) {
+        // The process values, once per run of TPDOs due together (nothing changes in between).
+        let mut fresh = false;
         for event in events {
+            fresh &= matches!(event, Event::TpdoDue(_));
             match event {
                 Event::StateChanged { from, to } => {
                     if from == NmtState::Operational && to != NmtState::Operational {
@@ -632,7 +636,10 @@ impl DriveNode {
                     }
                 }
                 Event::TpdoDue(n) => {
-                    self.refresh_process_values();
+                    if !fresh {
+                        self.refresh_process_values();
+                        fresh = true;
+                    }
                     match self.slave.tpdo_frame(n) {
                         Ok(frame) => out.frames.push(frame),
                         Err(_) => self.counters.tpdo_failures += 1,

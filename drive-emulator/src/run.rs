@@ -223,7 +223,7 @@ struct Loop<C, P> {
 impl<C: Bus, P: Bus> Loop<C, P> {
     /// Send a node call's frames, then its plant states: stamped with their own instants
     /// (`t0` + node time) where the plant link honours stamps, sent now where it does not.
-    async fn send(&mut self, out: Output<Frame>, t0: Timestamp) -> Result<(), RunError> {
+    async fn send(&mut self, out: &Output<Frame>, t0: Timestamp) -> Result<(), RunError> {
         for frame in &out.frames {
             match self.control.send(frame).await {
                 Ok(()) => self.summary.frames_sent += 1,
@@ -332,14 +332,17 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
     );
 
     // Run one node call and publish what it produced, each plant state at its step's instant.
+    // One output for every call: its buffers are reused.
+    let mut out = Output::<Frame>::default();
     macro_rules! call {
-        ($call:expr) => {{
-            let out: Output<Frame> = $call;
-            io.send(out, t0).await
+        ($method:ident($($arg:expr),*)) => {{
+            out.clear();
+            node.$method($($arg,)* &mut out);
+            io.send(&out, t0).await
         }};
     }
 
-    call!(node.boot::<Frame>(Duration::ZERO))?;
+    call!(boot(Duration::ZERO))?;
     tokio::pin!(shutdown);
     let mut shutdown = Gated::new(shutdown);
     // One timer, moved only when the deadline changes: re-arming costs more than the check.
@@ -377,17 +380,17 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
         };
         match wake {
             Wake::Frame(rx) if for_the_drive(&rx.frame) => {
-                call!(node.handle_frame(since_start(rx.timestamp), &rx.frame))?;
+                call!(handle_frame(since_start(rx.timestamp), &rx.frame))?;
             }
             // An encoder is about to sample: bring the truth up to the frame.
-            Wake::Frame(rx) => call!(node.poll(since_start(rx.timestamp)))?,
+            Wake::Frame(rx) => call!(poll(since_start(rx.timestamp)))?,
             Wake::Error(e) if e.is_fatal() => return Err(bus_error(io.control.name(), e)),
             Wake::Error(e) => {
                 io.summary.bus_errors += 1;
                 tracing::warn!(bus = io.control.name(), "{e}");
             }
             Wake::Timer => {
-                call!(node.poll(since_start(now(&io.control))))?;
+                call!(poll(since_start(now(&io.control))))?;
                 // A deadline the node kept is due again at once.
                 armed = None;
             }
@@ -395,7 +398,7 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
     }
 
     // A bus that is already gone cannot take the last words; the summary still counts.
-    let _ = call!(node.shutdown::<Frame>(since_start(now(&io.control))));
+    let _ = call!(shutdown(since_start(now(&io.control))));
     let mut summary = io.summary;
     summary.counters = node.counters();
     summary.physics_steps = node.simulator().steps();

@@ -269,8 +269,9 @@ impl EncoderNode {
     }
 
     fn react<F: Frame>(&mut self, now: Duration, mut out: Output<F>) -> Output<F> {
-        for event in std::mem::take(&mut out.events) {
-            match &event {
+        let events = std::mem::take(&mut out.events);
+        for event in &events {
+            match event {
                 Event::TpdoDue(n) => {
                     let sampled_at = now.saturating_sub(self.latency);
                     self.sample(sampled_at);
@@ -285,8 +286,8 @@ impl EncoderNode {
                 Event::Reset(scope) => self.on_reset(now, *scope),
                 _ => {}
             }
-            out.events.push(event);
         }
+        out.events = events;
         out
     }
 

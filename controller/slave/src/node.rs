@@ -15,6 +15,7 @@ use protocol::od::{
 };
 use protocol::sdo::{self as wire, AbortCode, SdoRequest, SdoResponse};
 use protocol::sync::SyncRepr;
+use smallvec::SmallVec;
 
 use crate::heartbeat::{Consumer, ConsumerEvent, Producer, check_consumer_entry};
 use crate::od::{ObjectDictionary, OdError, Value};
@@ -51,7 +52,7 @@ pub enum Event {
         /// The PDO number.
         pdo: u16,
         /// The objects written, in mapping order.
-        written: Vec<ObjectAddr>,
+        written: Written,
     },
     /// Receive PDO `n` was refused (too short, or a mapped value out of range); CiA 301 lets
     /// the device answer with EMCY 0x8210.
@@ -89,13 +90,18 @@ pub enum Disposition {
     NotMine,
 }
 
+/// The events of one call: a few at most in the steady state, kept off the heap.
+pub type Events = SmallVec<[Event; 4]>;
+
+pub use crate::pdo::Written;
+
 /// Frames to send and events for the application, from one call.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Output<F> {
     /// Frames to send, in order.
     pub frames: Vec<F>,
     /// Events, in order.
-    pub events: Vec<Event>,
+    pub events: Events,
     /// How the input frame was treated (`NotMine` for [`Slave::poll`]).
     pub disposition: Disposition,
 }
@@ -104,7 +110,7 @@ impl<F> Default for Output<F> {
     fn default() -> Self {
         Output {
             frames: Vec::new(),
-            events: Vec::new(),
+            events: Events::new(),
             disposition: Disposition::NotMine,
         }
     }

@@ -4,6 +4,7 @@
 //! pre-operational gets what it configured. Values are packed little-endian, bit by bit, in
 //! mapping order (CiA 301 §7.4.7.1).
 
+use arrayvec::ArrayVec;
 use protocol::id::CobId;
 use protocol::od::{Index, ObjectAddr, pdo_communication};
 
@@ -140,11 +141,17 @@ pub fn mapping(
     PdoMapping::new(&entries[..usize::from(count)]).map_err(|_| OdError::PdoTooLong)
 }
 
+/// A classic PDO payload.
+pub type Payload = ArrayVec<u8, 8>;
+
+/// The objects a received PDO wrote, in mapping order.
+pub type Written = ArrayVec<ObjectAddr, MAX_ENTRIES>;
+
 /// Pack the current values of the mapped objects into a PDO payload.
 ///
 /// # Errors
 /// The read error of a mapped object.
-pub fn pack(od: &impl ObjectDictionary, mapping: &PdoMapping) -> Result<Vec<u8>, OdError> {
+pub fn pack(od: &impl ObjectDictionary, mapping: &PdoMapping) -> Result<Payload, OdError> {
     let mut values = [0u64; MAX_ENTRIES];
     for (slot, entry) in values.iter_mut().zip(mapping.entries()) {
         *slot = u64::from(od.read(entry.addr())?.raw());
@@ -153,7 +160,9 @@ pub fn pack(od: &impl ObjectDictionary, mapping: &PdoMapping) -> Result<Vec<u8>,
     let len = mapping
         .pack(&values[..mapping.len()], &mut out)
         .map_err(|_| OdError::PdoTooLong)?;
-    Ok(out[..len].to_vec())
+    let mut payload = ArrayVec::from(out);
+    payload.truncate(len);
+    Ok(payload)
 }
 
 /// Unpack a received PDO payload into the mapped objects; return the objects written.
@@ -168,13 +177,13 @@ pub fn unpack(
     od: &mut impl ObjectDictionary,
     mapping: &PdoMapping,
     data: &[u8],
-) -> Result<Vec<ObjectAddr>, OdError> {
+) -> Result<Written, OdError> {
     let len = mapping.byte_len();
     let payload = data.get(..len).ok_or(OdError::LengthMismatch)?;
     let values = mapping
         .unpack(payload)
         .map_err(|_| OdError::LengthMismatch)?;
-    let mut written = Vec::with_capacity(mapping.len());
+    let mut written = Written::new();
     for (entry, &raw) in mapping.entries().iter().zip(values.iter()) {
         let data_type = od.info(entry.addr())?.data_type;
         let raw = if data_type.is_signed() {
@@ -330,8 +339,8 @@ mod test {
         let map = mapping(&od, Direction::Transmit, 1).unwrap();
         // statusword 0x0237, velocity -123456 = 0xFFFE1DC0, little-endian.
         assert_eq!(
-            pack(&od, &map).unwrap(),
-            vec![0x37, 0x02, 0xC0, 0x1D, 0xFE, 0xFF]
+            pack(&od, &map).unwrap()[..],
+            [0x37, 0x02, 0xC0, 0x1D, 0xFE, 0xFF]
         );
     }
 
@@ -340,7 +349,7 @@ mod test {
         let mut od = drive_like();
         let map = mapping(&od, Direction::Receive, 1).unwrap();
         let written = unpack(&mut od, &map, &[0x0F, 0x00, 0x40, 0xE2, 0x01, 0x00]).unwrap();
-        assert_eq!(written, vec![CONTROLWORD, TARGET]);
+        assert_eq!(written[..], [CONTROLWORD, TARGET]);
         assert_eq!(od.get(CONTROLWORD), Some(Value::U16(0x000F)));
         assert_eq!(od.get(TARGET), Some(Value::I32(123_456)));
         assert_eq!(

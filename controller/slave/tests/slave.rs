@@ -151,8 +151,8 @@ fn boot_up_then_heartbeats() {
     let out: Output<TestFrame> = slave.boot(ms(5));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x00])]);
     assert_eq!(
-        out.events,
-        vec![Event::StateChanged {
+        out.events[..],
+        [Event::StateChanged {
             from: NmtState::BootUp,
             to: NmtState::PreOperational
         }]
@@ -189,7 +189,7 @@ fn nmt_transitions() {
         let from = slave.state();
         let out = slave.handle_frame(ms(1), &frame(0x000, data));
         assert_eq!(slave.state(), state, "after {data:x?}");
-        assert_eq!(out.events, vec![Event::StateChanged { from, to: state }]);
+        assert_eq!(out.events[..], [Event::StateChanged { from, to: state }]);
         assert!(out.frames.is_empty());
     }
     // Same state again: no event.
@@ -234,8 +234,8 @@ fn reset_node_and_reset_communication() {
     let out = slave.handle_frame(ms(3), &frame(0x000, &[0x82, NODE]));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x00])]);
     assert_eq!(
-        out.events,
-        vec![
+        out.events[..],
+        [
             Event::Reset(Reset::Communication),
             Event::StateChanged {
                 from: NmtState::Operational,
@@ -254,7 +254,7 @@ fn reset_node_and_reset_communication() {
     let out = slave.handle_frame(ms(4), &frame(0x000, &[0x81, 0x00]));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x00])]);
     // From pre-operational to pre-operational: the reset is the only event.
-    assert_eq!(out.events, vec![Event::Reset(Reset::Application)]);
+    assert_eq!(out.events[..], [Event::Reset(Reset::Application)]);
     assert_eq!(slave.od().get(PRESET), Some(Value::I32(0)));
     assert_eq!(slave.state(), NmtState::PreOperational);
 }
@@ -280,7 +280,7 @@ fn sdo_upload_and_download() {
     // Download a new heartbeat period: acknowledged, event, timer restarted from now.
     let out = sdo(&mut slave, ms(50), download(0x1017, 0, &[0x32, 0x00]));
     assert_eq!(response(&out), [0x60, 0x17, 0x10, 0x00, 0, 0, 0, 0]);
-    assert_eq!(out.events, vec![Event::Written(ObjectAddr::new(0x1017, 0))]);
+    assert_eq!(out.events[..], [Event::Written(ObjectAddr::new(0x1017, 0))]);
     assert_eq!(slave.next_deadline(), Some(ms(100)));
     // Signed value, unsized expedited download (e = 1, s = 0).
     let out = sdo(
@@ -416,15 +416,15 @@ fn sync_drives_tpdos_in_operational_only() {
     let mut slave = booted();
     let sync = frame(0x080, &[]);
     let out = slave.handle_frame(ms(10), &sync);
-    assert_eq!(out.events, vec![Event::Sync { counter: None }]);
+    assert_eq!(out.events[..], [Event::Sync { counter: None }]);
     assert!(slave.tpdo_frame::<TestFrame>(1).is_err());
 
     let mut slave = operational();
     slave.od_mut().set(POSITION, Value::I32(-2)).unwrap();
     let out = slave.handle_frame(ms(10), &frame(0x080, &[7]));
     assert_eq!(
-        out.events,
-        vec![Event::Sync { counter: Some(7) }, Event::TpdoDue(1)]
+        out.events[..],
+        [Event::Sync { counter: Some(7) }, Event::TpdoDue(1)]
     );
     let tpdo: TestFrame = slave.tpdo_frame(1).unwrap();
     assert_eq!(raw(&[tpdo]), vec![(0x182, vec![0xFE, 0xFF, 0xFF, 0xFF])]);
@@ -494,10 +494,10 @@ fn rpdo_reception_and_deadline() {
     let mut slave = operational();
     let out = slave.handle_frame(ms(10), &rpdo);
     assert_eq!(
-        out.events,
-        vec![Event::Rpdo {
+        out.events[..],
+        [Event::Rpdo {
             pdo: 1,
-            written: vec![COMMAND]
+            written: [COMMAND].into_iter().collect()
         }]
     );
     assert_eq!(slave.od().get(COMMAND), Some(Value::I16(300)));
@@ -519,12 +519,12 @@ fn rpdo_reception_and_deadline() {
     let out: Output<TestFrame> = slave.poll(ms(40));
     assert!(out.events.is_empty());
     let out: Output<TestFrame> = slave.poll(ms(41));
-    assert_eq!(out.events, vec![Event::RpdoTimeout(1)]);
+    assert_eq!(out.events[..], [Event::RpdoTimeout(1)]);
     let out: Output<TestFrame> = slave.poll(ms(80));
     assert!(out.events.is_empty(), "reported once per gap");
     slave.handle_frame(ms(90), &rpdo);
     let out: Output<TestFrame> = slave.poll(ms(121));
-    assert_eq!(out.events, vec![Event::RpdoTimeout(1)]);
+    assert_eq!(out.events[..], [Event::RpdoTimeout(1)]);
     // A new deadline written from the device side counts at once (the parameters are cached).
     slave
         .od_mut()
@@ -565,14 +565,14 @@ fn heartbeat_consumer_over_sdo() {
     assert!(slave.consumer().is_lost(node(MASTER)));
     let out = slave.handle_frame(ms(500), &hb);
     assert_eq!(
-        out.events,
-        vec![Event::HeartbeatRestored {
+        out.events[..],
+        [Event::HeartbeatRestored {
             node: node(MASTER),
             state: NmtState::Operational
         }]
     );
     let out = slave.handle_frame(ms(510), &frame(0x77F, &[0x00]));
-    assert_eq!(out.events, vec![Event::RemoteBoot(node(MASTER))]);
+    assert_eq!(out.events[..], [Event::RemoteBoot(node(MASTER))]);
     // Malformed heartbeat of a monitored node; unmonitored nodes are not ours.
     assert_eq!(
         slave

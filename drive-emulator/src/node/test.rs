@@ -24,6 +24,31 @@ fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
 }
 
+// The node's calls, each into a fresh output.
+fn boot(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
+    let mut out = Output::default();
+    node.boot(now, &mut out);
+    out
+}
+
+fn handle_frame(node: &mut DriveNode, now: Duration, frame: &TestFrame) -> Output<TestFrame> {
+    let mut out = Output::default();
+    node.handle_frame(now, frame, &mut out);
+    out
+}
+
+fn poll(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
+    let mut out = Output::default();
+    node.poll(now, &mut out);
+    out
+}
+
+fn shutdown(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
+    let mut out = Output::default();
+    node.shutdown(now, &mut out);
+    out
+}
+
 fn frame(id: u16, data: &[u8]) -> TestFrame {
     TestFrame::new(StandardId::new(id).unwrap(), data).unwrap()
 }
@@ -55,7 +80,7 @@ impl Bench {
             plant: Vec::new(),
             sync_counter: 0,
         };
-        let out = bench.node.boot(Duration::ZERO);
+        let out = boot(&mut bench.node, Duration::ZERO);
         bench.collect(out);
         bench
     }
@@ -73,7 +98,7 @@ impl Bench {
 
     /// Deliver a frame now; the drive's immediate answer.
     fn send(&mut self, id: u16, data: &[u8]) -> Vec<TestFrame> {
-        let out = self.node.handle_frame(self.now, &frame(id, data));
+        let out = handle_frame(&mut self.node, self.now, &frame(id, data));
         self.collect(out)
     }
 
@@ -85,11 +110,11 @@ impl Bench {
                 break;
             }
             self.now = deadline.max(self.now);
-            let out = self.node.poll(self.now);
+            let out = poll(&mut self.node, self.now);
             self.collect(out);
         }
         self.now = t;
-        let out = self.node.poll(t);
+        let out = poll(&mut self.node, t);
         self.collect(out);
     }
 
@@ -686,7 +711,7 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     let mut regular = Bench::new(&config);
     let mut late = DriveNode::new(&config);
     let states = |out: Output<TestFrame>| out.plant.into_iter().map(|(_, state)| state);
-    let mut late_plant: Vec<PlantState> = states(late.boot::<TestFrame>(Duration::ZERO)).collect();
+    let mut late_plant: Vec<PlantState> = states(boot(&mut late, Duration::ZERO)).collect();
     let script: Vec<(u64, u16, Vec<u8>)> = {
         let mut s = vec![(5, NMT, vec![0x01, 0x01])];
         s.push((6, RPDO1, vec![0x06, 0, 0, 0, 0, 0]));
@@ -704,11 +729,11 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     for (t, id, data) in &script {
         regular.run_until(ms(*t));
         regular.send(*id, data);
-        let out = late.handle_frame::<TestFrame>(ms(*t), &frame(*id, data));
+        let out = handle_frame(&mut late, ms(*t), &frame(*id, data));
         late_plant.extend(states(out));
     }
     regular.run_until(ms(600));
-    late_plant.extend(states(late.poll::<TestFrame>(ms(600))));
+    late_plant.extend(states(poll(&mut late, ms(600))));
     assert_eq!(regular.plant.len(), 600);
     assert_eq!(late_plant.len(), 600);
     let first_difference = regular
@@ -734,18 +759,18 @@ fn plant_states_are_published_every_nth_step_on_the_same_trajectory() {
     let mut some = DriveNode::new(&fifth);
     let mut published_all = Vec::new();
     let mut published_some = Vec::new();
-    let _ = all.boot::<TestFrame>(Duration::ZERO);
-    let _ = some.boot::<TestFrame>(Duration::ZERO);
+    let _ = boot(&mut all, Duration::ZERO);
+    let _ = boot(&mut some, Duration::ZERO);
     // The decimated drive wakes at its own deadlines only: every fifth step, or a timer.
     let mut wake_ups = 0;
     while some.next_deadline() <= ms(200) {
         let t = some.next_deadline();
-        published_some.extend(some.poll::<TestFrame>(t).plant);
+        published_some.extend(poll(&mut some, t).plant);
         wake_ups += 1;
     }
     while all.next_deadline() <= ms(200) {
         let t = all.next_deadline();
-        published_all.extend(all.poll::<TestFrame>(t).plant);
+        published_all.extend(poll(&mut all, t).plant);
     }
     assert_eq!(published_all.len(), 200);
     assert_eq!(published_some.len(), 40);
@@ -790,10 +815,10 @@ fn malformed_and_unexpected_frames_are_counted_and_ignored() {
     bench.send(SDO_RX, &[0x40, 0x00]);
     bench.send(NMT, &[0x99, 0x01]);
     let remote = TestFrame::new_remote(StandardId::new(0x181).unwrap(), 6).unwrap();
-    bench.node.handle_frame::<TestFrame>(bench.now, &remote);
+    handle_frame(&mut bench.node, bench.now, &remote);
     bench.send(0x301, &[1, 2, 3, 4]);
     let extended = TestFrame::extended(0x1234_5678, &[1]).unwrap();
-    bench.node.handle_frame::<TestFrame>(bench.now, &extended);
+    handle_frame(&mut bench.node, bench.now, &extended);
     // Other nodes' traffic.
     bench.send(0x182, &[1, 0, 0, 0]);
     bench.send(0x702, &[0x05]);
@@ -872,7 +897,7 @@ fn shutdown_stops_the_axis_and_says_so() {
     let mut bench = Bench::cart();
     bench.enable();
     bench.cycle(100_000);
-    let out = bench.node.shutdown::<TestFrame>(bench.now + ms(1));
+    let out = shutdown(&mut bench.node, bench.now + ms(1));
     assert_eq!(bench.node.state(), State::SwitchOnDisabled);
     let last = out.frames.last().unwrap();
     assert_eq!(id_of(last), HEARTBEAT);
