@@ -574,7 +574,9 @@ struct Cycle {
     sync_at: Instant,
     /// The last two commands computed, newest first.
     commands: [f64; 2],
-    estimate: Option<DVector<f64>>,
+    /// Workspace of `compute`: this cycle's state estimate and reference state.
+    x: DVector<f64>,
+    reference_state: DVector<f64>,
     encoder_nodes: [u8; 2],
     /// The position comes from the drive's position actual (TPDO2), not the cart encoder.
     position_from_drive: bool,
@@ -647,7 +649,8 @@ impl Cycle {
             balancing_since: None,
             sync_at: Instant::now(),
             commands: [0.0; 2],
-            estimate: None,
+            x: DVector::zeros(plan.state_names.len()),
+            reference_state: DVector::zeros(plan.state_names.len()),
             encoder_nodes: [
                 if config.controller.position_source == rig::PositionSource::Drive {
                     cat.nodes.drive.get()
@@ -684,7 +687,6 @@ impl Cycle {
         self.drive_velocity = 0.0;
         self.previous_controlword = Controlword::disable_voltage();
         self.commands = [0.0; 2];
-        self.estimate = None;
         self.fallback =
             FiniteDifference::new(plan.layout, plan.state_names.len(), plan.sample_period_s);
     }
@@ -845,12 +847,13 @@ impl Cycle {
         };
         // Far from upright the linear model means nothing: swing-up runs on finite differences,
         // and the Kalman filter takes over from their estimate when balancing starts.
-        let mut fd = self.fallback.update(&continuous).clone();
-        let x = if swinging {
-            fd.clone()
+        let fd = self.fallback.update(&continuous);
+        if swinging {
+            self.x.copy_from(fd);
         } else {
-            self.estimator.update(&y, acting).clone()
-        };
+            self.x.copy_from(self.estimator.update(&y, acting));
+        }
+        let x = &self.x;
         let t = self.balancing_since.map_or(0.0, |t0| {
             self.sync_at.saturating_duration_since(t0).as_secs_f64()
         });
@@ -859,8 +862,9 @@ impl Cycle {
         } else {
             reference.at(t)
         };
-        let mut reference_state = DVector::zeros(x.len());
-        reference_state[plan.position_index] = r;
+        self.reference_state.fill(0.0);
+        self.reference_state[plan.position_index] = r;
+        let reference_state = &self.reference_state;
 
         let mut cause = None;
         if !stopping && matches!(self.phase, Phase::Balancing | Phase::SwingUp) {
@@ -896,6 +900,7 @@ impl Cycle {
                             self.phase = Phase::Balancing;
                             self.law.reset();
                             if let Estimator::Kalman(k) = &mut self.estimator {
+                                let mut fd = self.fallback.estimate().clone();
                                 fd[plan.angle_index] = wrap_angle(fd[plan.angle_index]);
                                 k.set_estimate(&fd);
                             }
@@ -909,7 +914,7 @@ impl Cycle {
                     if self.phase == Phase::Balancing {
                         let mut upright = x.clone();
                         upright[plan.angle_index] = wrap_angle(upright[plan.angle_index]);
-                        let out = self.law.compute(&upright, &reference_state);
+                        let out = self.law.compute(&upright, reference_state);
                         (out.u, out.saturated, Controlword::enable_operation())
                     } else {
                         let u = swing.command(x.as_slice());
@@ -917,7 +922,7 @@ impl Cycle {
                     }
                 }
                 None => {
-                    let out = self.law.compute(&x, &reference_state);
+                    let out = self.law.compute(x, reference_state);
                     (out.u, out.saturated, Controlword::enable_operation())
                 }
             },
@@ -929,7 +934,6 @@ impl Cycle {
         };
         self.commands = [u, self.commands[0]];
         self.previous_controlword = controlword;
-        self.estimate = Some(x.clone());
         recorder.record(Row {
             time_s: t,
             sync_counter,

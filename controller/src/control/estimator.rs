@@ -42,12 +42,17 @@ pub struct Kalman {
     m: DMatrix<f64>,
     estimate: DVector<f64>,
     started: bool,
+    /// Workspace of `update`, so that a sample allocates nothing: x̄, C·x̄, y − C·x̄, M·(y − C·x̄).
+    predicted: DVector<f64>,
+    measured: DVector<f64>,
+    innovation: DVector<f64>,
+    correction: DVector<f64>,
 }
 
 impl Kalman {
     /// A filter from the discrete model (F, G, C) and the filter gain M (n × p).
     pub fn new(f: DMatrix<f64>, g: DMatrix<f64>, c: DMatrix<f64>, m: DMatrix<f64>) -> Self {
-        let n = f.nrows();
+        let (n, p) = (f.nrows(), c.nrows());
         Kalman {
             f,
             g,
@@ -55,22 +60,42 @@ impl Kalman {
             m,
             estimate: DVector::zeros(n),
             started: false,
+            predicted: DVector::zeros(n),
+            measured: DVector::zeros(p),
+            innovation: DVector::zeros(p),
+            correction: DVector::zeros(n),
         }
     }
 
     /// Fold in the measurement `y` of this sample; `u_previous` is the command that acted on
     /// the plant since the previous sample.
     pub fn update(&mut self, y: &[f64], u_previous: f64) -> &DVector<f64> {
-        let y = DVector::from_column_slice(y);
         if !self.started {
             // Start from the first measurement with zero rates: the pendulum is at rest.
+            let y = DVector::from_column_slice(y);
             self.estimate = &self.c.transpose() * &y;
             self.started = true;
             return &self.estimate;
         }
-        let predicted = &self.f * &self.estimate + &self.g * u_previous;
-        let innovation = &y - &self.c * &predicted;
-        self.estimate = predicted + &self.m * innovation;
+        // x̄ = F·x̂ + G·u
+        self.predicted.gemv(1.0, &self.f, &self.estimate, 0.0);
+        for (x, g) in self.predicted.iter_mut().zip(self.g.iter()) {
+            *x += g * u_previous;
+        }
+        // x̂ = x̄ + M·(y − C·x̄)
+        self.measured.gemv(1.0, &self.c, &self.predicted, 0.0);
+        for ((e, y), c) in self.innovation.iter_mut().zip(y).zip(self.measured.iter()) {
+            *e = y - c;
+        }
+        self.correction.gemv(1.0, &self.m, &self.innovation, 0.0);
+        for ((x, p), c) in self
+            .estimate
+            .iter_mut()
+            .zip(self.predicted.iter())
+            .zip(self.correction.iter())
+        {
+            *x = p + c;
+        }
         &self.estimate
     }
 
@@ -117,6 +142,11 @@ impl FiniteDifference {
             };
         }
         self.previous = Some(now);
+        &self.estimate
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> &DVector<f64> {
         &self.estimate
     }
 }

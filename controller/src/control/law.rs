@@ -39,11 +39,14 @@ pub struct Law {
     position_index: usize,
     integral: f64,
     in_flight: f64,
+    /// Workspace: the state error of the latest sample.
+    error: DVector<f64>,
 }
 
 impl Law {
     /// A law with `gains`, clamped to ±`u_max`, integrating the error of state `position_index`.
     pub fn new(gains: Gains, u_max: f64, sample_period_s: f64, position_index: usize) -> Self {
+        let error = DVector::zeros(gains.state.len());
         Law {
             gains,
             u_max,
@@ -51,13 +54,16 @@ impl Law {
             position_index,
             integral: 0.0,
             in_flight: 0.0,
+            error,
         }
     }
 
     /// The command for the estimate `x` and the reference state `reference`.
     pub fn compute(&mut self, x: &DVector<f64>, reference: &DVector<f64>) -> Output {
-        let error = x - reference;
-        let mut unsaturated = -self.gains.state.dot(&error);
+        self.error.copy_from(x);
+        self.error -= reference;
+        let error = &self.error;
+        let mut unsaturated = -self.gains.state.dot(error);
         if let Some(kd) = self.gains.delayed_input {
             unsaturated -= kd * self.in_flight;
         }
