@@ -152,6 +152,8 @@ impl FiniteDifference {
 }
 
 /// The estimator the loop runs.
+// One per run: the Kalman filter's workspace is worth more inline than the variants' sizes.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Estimator {
     Kalman(Kalman),
@@ -203,14 +205,8 @@ mod test {
         let g = DMatrix::from_element(1, 1, 1.0);
         let c = DMatrix::from_row_slice(1, 1, &[1.0]);
         let m = DMatrix::zeros(1, 1);
-        let mut k = Kalman {
-            f,
-            g,
-            c,
-            m,
-            estimate: DVector::zeros(1),
-            started: true,
-        };
+        let mut k = Kalman::new(f, g, c, m);
+        k.set_estimate(&DVector::zeros(1));
         k.update(&[0.0], 0.5);
         let x = k.update(&[0.0], 0.25);
         assert!((x[0] - 0.75).abs() < 1e-15);
