@@ -119,13 +119,17 @@ impl NodeTable {
         self.nodes.iter().find(|(n, _)| *n == node).map(|(_, s)| s)
     }
 
-    /// Fold in one received message at time `now`.
-    pub fn observe(&mut self, now: Instant, message: &Message) -> Option<NodeEvent> {
+    /// Fold in one received message, received at `now()` (asked only for a heartbeat).
+    pub fn observe(
+        &mut self,
+        now: impl FnOnce() -> Instant,
+        message: &Message,
+    ) -> Option<NodeEvent> {
         match *message {
             Message::Heartbeat(HeartbeatRepr { node, state }) => {
                 let status = self.entry(node)?;
                 status.state = Some(state);
-                status.last_seen = Some(now);
+                status.last_seen = Some(now());
                 if state == NmtState::BootUp {
                     status.boot_ups += 1;
                     return Some(NodeEvent::BootUp(node));

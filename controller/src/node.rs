@@ -319,9 +319,10 @@ pub async fn run<B: Bus>(
         // The timers are checked after whichever branch woke the loop: one that wakes late, or
         // only for frames (a flood), past a deadline still sends the heartbeat, and this
         // cycle's command before the next SYNC.
-        let now = Instant::now();
+        let mut now = Instant::now();
         if now >= next_heartbeat {
             send!(own_heartbeat.to_frame::<Frame>());
+            now = Instant::now();
             next_heartbeat += heartbeat_period;
             if next_heartbeat <= now {
                 next_heartbeat = now + heartbeat_period;
@@ -334,7 +335,7 @@ pub async fn run<B: Bus>(
             compute_now = true;
         }
         if compute_now {
-            let latency = Instant::now().saturating_duration_since(sync_sent_at);
+            let latency = now.saturating_duration_since(sync_sent_at);
             let (command, cause) = cycle.compute(
                 &plan,
                 &reference,
@@ -351,8 +352,8 @@ pub async fn run<B: Bus>(
                 }
             }
             send_command(&mut bus, cat, &plan, &options, command, &mut stop).await;
+            now = Instant::now();
         }
-        let now = Instant::now();
         if now < next_sync {
             continue;
         }
@@ -507,7 +508,7 @@ fn classify_and_observe(
         Message::Malformed { .. } => rx.malformed += 1,
         _ => {}
     }
-    let event = table.observe(Instant::now(), &message);
+    let event = table.observe(Instant::now, &message);
     (message, event)
 }
 
