@@ -39,7 +39,7 @@ use protocol::catalogue::Catalogue;
 use protocol::cia402::{ModeOfOperation, QuickStopOption, SupportedDriveModes};
 use protocol::od::{self, ObjectAddr};
 use slave::heartbeat::ConsumerEntry;
-use slave::od::{Dictionary, Entry, EntryInfo, ObjectDictionary, OdError, Reset, Value};
+use slave::od::{Dictionary, Entry, EntryInfo, ObjectDictionary, OdError, Reset, Slot, Value};
 use slave::pdo::{self, Direction, PdoParams};
 use slave::{CommunicationConfig, Identity, insert_communication_objects};
 
@@ -160,7 +160,18 @@ pub fn to_units_u32(si: f64, per_unit: f64) -> u32 {
 pub struct DriveDictionary {
     table: Dictionary,
     supported: SupportedDriveModes,
+    /// The process values the node sets after every frame, found once.
+    process: [Slot; 5],
 }
+
+/// The objects [`DriveDictionary::process`] keeps slots for.
+const PROCESS_VALUES: [od::Index; 5] = [
+    od::STATUSWORD,
+    od::MODES_OF_OPERATION_DISPLAY,
+    od::POSITION_ACTUAL,
+    od::VELOCITY_ACTUAL,
+    od::VOLTAGE_ACTUAL,
+];
 
 impl DriveDictionary {
     /// The power-on dictionary of a drive.
@@ -291,7 +302,12 @@ impl DriveDictionary {
                 od::SUPPORTED_DRIVE_MODES.var(),
                 Entry::ro(Value::U32(supported.0)),
             );
-        DriveDictionary { table, supported }
+        let process = PROCESS_VALUES.map(|index| table.slot(index.var()));
+        DriveDictionary {
+            table,
+            supported,
+            process,
+        }
     }
 
     /// The table.
@@ -302,7 +318,10 @@ impl DriveDictionary {
     /// Set a process value from the device side (no access check; the type must match).
     pub fn set(&mut self, addr: ObjectAddr, value: Value) {
         // The addresses the node sets are all in the table with these types.
-        let _ = self.table.set(addr, value);
+        let _ = match self.process.iter().find(|slot| slot.addr() == addr) {
+            Some(&slot) => self.table.set_at(slot, value),
+            None => self.table.set(addr, value),
+        };
     }
 
     /// An integer entry.

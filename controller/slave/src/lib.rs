@@ -24,5 +24,5 @@ pub mod sdo;
 
 pub use comm::{CommunicationConfig, Identity, insert_communication_objects};
 pub use node::{Counters, Disposition, Event, Events, Output, Slave, Written};
-pub use od::{Access, DataType, Dictionary, Entry, ObjectDictionary, OdError, Value};
+pub use od::{Access, DataType, Dictionary, Entry, ObjectDictionary, OdError, Slot, Value};
 pub use protocol::heartbeat::{NmtState, Reset};

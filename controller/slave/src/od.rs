@@ -363,6 +363,22 @@ pub struct Dictionary {
     communication_generation: u64,
 }
 
+/// Where an entry was found in a [`Dictionary`]: [`Dictionary::set_at`] goes straight there,
+/// for the process values a device sets on every cycle. An insertion that moves the entry only
+/// costs the slot's next use a search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slot {
+    addr: ObjectAddr,
+    position: usize,
+}
+
+impl Slot {
+    /// The address the slot stands for.
+    pub fn addr(self) -> ObjectAddr {
+        self.addr
+    }
+}
+
 /// The sort key of an address.
 fn key(addr: ObjectAddr) -> u32 {
     u32::from(addr.index.0) << 8 | u32::from(addr.sub)
@@ -444,6 +460,34 @@ impl Dictionary {
     pub fn set(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
         self.touch(addr);
         let entry = self.entry_mut(addr)?;
+        if entry.info.data_type != value.data_type() {
+            return Err(OdError::DataType);
+        }
+        entry.value = value;
+        Ok(())
+    }
+
+    /// The slot of `addr` (which may not exist yet: setting it then fails as [`Dictionary::set`]).
+    pub fn slot(&self, addr: ObjectAddr) -> Slot {
+        Slot {
+            addr,
+            position: self.position(addr).unwrap_or(usize::MAX),
+        }
+    }
+
+    /// [`Dictionary::set`] through a slot.
+    ///
+    /// # Errors
+    /// As [`Dictionary::set`].
+    pub fn set_at(&mut self, slot: Slot, value: Value) -> Result<(), OdError> {
+        let addr = slot.addr;
+        let position = if self.keys.get(slot.position) == Some(&key(addr)) {
+            slot.position
+        } else {
+            self.position(addr).map_err(|_| self.missing(addr))?
+        };
+        self.touch(addr);
+        let entry = &mut self.entries[position].1;
         if entry.info.data_type != value.data_type() {
             return Err(OdError::DataType);
         }
@@ -627,6 +671,28 @@ mod test {
         assert_eq!(od.read(RECORD.sub(2)), Err(OdError::NoSubIndex));
         assert_eq!(od.read(VAR.index.sub(1)), Err(OdError::NoSubIndex));
         assert_eq!(od.read(RECORD.sub(0)), Ok(Value::U8(3)));
+    }
+
+    #[test]
+    fn a_slot_sets_its_entry_even_after_the_table_moved() {
+        let mut od = dictionary();
+        let slot = od.slot(APP);
+        od.set_at(slot, Value::U16(6)).unwrap();
+        assert_eq!(od.get(APP), Some(Value::U16(6)));
+        // An entry inserted before it shifts every later one: the slot finds it again.
+        od.insert(ObjectAddr::new(0x1000, 0), Entry::ro(Value::U32(0)));
+        od.set_at(slot, Value::U16(7)).unwrap();
+        assert_eq!(od.get(APP), Some(Value::U16(7)));
+        assert_eq!(od.get(ObjectAddr::new(0x1000, 0)), Some(Value::U32(0)));
+        // The type is checked as by `set`, and a slot of a missing entry fails as `set` does.
+        assert_eq!(od.set_at(slot, Value::Bool(true)), Err(OdError::DataType));
+        let missing = od.slot(ObjectAddr::new(0x2001, 0));
+        assert_eq!(
+            od.set_at(missing, Value::U8(0)),
+            od.set(ObjectAddr::new(0x2001, 0), Value::U8(0))
+        );
+        let sub = od.slot(RECORD.sub(9));
+        assert_eq!(od.set_at(sub, Value::U8(0)), Err(OdError::NoSubIndex));
     }
 
     #[test]
