@@ -159,145 +159,228 @@ fn classic_bits(id: Id, remote: bool, dlc_field: u8, data: &[u8], mode: Stuffing
     }
 }
 
-/// CRC-15/CAN of 8 bits at a time: entry `i` is the register after shifting byte `i` into a
-/// zero register (the same table `canframelen.c` carries).
-const CRC15_TABLE: [u16; 256] = crc15_table();
+/// Stuffing automaton: a state is the last bit on the wire and the length of its run
+/// (`last · 5 + run`, run 0..=4; the idle bus is state 5: recessive, no run yet).
+const IDLE: u8 = 5;
 
-const fn crc15_table() -> [u16; 256] {
-    let mut table = [0u16; 256];
-    let mut index = 0;
-    while index < 256 {
-        let mut crc = (index as u16) << 7;
-        let mut bit = 0;
-        while bit < 8 {
-            crc = if crc & 0x4000 != 0 {
-                (crc << 1) ^ 0x4599
-            } else {
-                crc << 1
-            } & 0x7FFF;
-            bit += 1;
-        }
-        table[index] = crc;
-        index += 1;
-    }
-    table
-}
-
-/// The stuff bits of a classic frame, counted from its bit sequence run by run.
-///
-/// Equivalent to pushing every bit through [`Wire`] (the tests check that), but both the CRC
-/// and the stuffing state machine advance a byte at a time through precomputed tables.
-fn classic_stuff_bits(id: Id, remote: bool, dlc: u8, data: &[u8]) -> u32 {
-    let rtr = u64::from(remote);
-    let dlc = u64::from(dlc & 0x0F);
-    // SOF (0) is the most significant bit of each header.
-    let (header, header_len) = match id {
-        Id::Standard(id) => ((u64::from(id.as_raw()) << 7) | (rtr << 6) | dlc, 19),
-        Id::Extended(id) => {
-            let raw = u64::from(id.as_raw());
-            let bits = ((raw >> 18) << 27) // base identifier
-                | (0b11 << 25) // SRR, IDE
-                | ((raw & 0x3_FFFF) << 7) // identifier extension
-                | (rtr << 6) // RTR, then r1 = r0 = 0
-                | dlc;
-            (bits, 39)
-        }
-    };
-
-    let mut crc: u16 = 0;
-    let lead = header_len % 8;
-    for shift in (header_len - lead..header_len).rev() {
-        let feedback = ((header >> shift) & 1 == 1) ^ (crc & 0x4000 != 0);
-        crc = (crc << 1) & 0x7FFF;
-        if feedback {
-            crc ^= 0x4599;
-        }
-    }
-    let crc_byte = |crc: u16, byte: u8| {
-        (CRC15_TABLE[usize::from(((crc >> 7) as u8) ^ byte)] ^ (crc << 8)) & 0x7FFF
-    };
-    for index in (0..(header_len - lead) / 8).rev() {
-        crc = crc_byte(crc, (header >> (8 * index)) as u8);
-    }
-    for &byte in data {
-        crc = crc_byte(crc, byte);
-    }
-
-    // The stuffed region, left-aligned: header, data, CRC (at most 39 + 64 + 15 = 118 bits).
-    let mut sequence = u128::from(header);
-    for &byte in data {
-        sequence = (sequence << 8) | u128::from(byte);
-    }
-    sequence = (sequence << 15) | u128::from(crc);
-    let length = header_len + 8 * data.len() as u32 + 15;
-    sequence <<= 128 - length;
-
-    // Leading bits one by one, then whole bytes through the table.
-    let mut state = STUFF_START;
-    let mut stuff = 0;
-    for _ in 0..length % 8 {
-        let (next, stuffed) = stuff_step(state, sequence >> 127 == 1);
-        state = next;
-        stuff += u32::from(stuffed);
-        sequence <<= 1;
-    }
-    for _ in 0..length / 8 {
-        let (next, stuffed) = STUFF_TABLE[usize::from(state)][(sequence >> 120) as usize];
-        state = next;
-        stuff += u32::from(stuffed);
-        sequence <<= 8;
-    }
-    stuff
-}
-
-/// Stuffing state: value of the current run (×5) plus its length so far (0..=4), a stuff bit
-/// counting as a bit of its own value.
-type StuffState = u8;
-
-/// Before SOF: the bus idles recessive, so SOF (dominant) starts a new run.
-const STUFF_START: StuffState = 5;
-
-/// One bit through the stuffer: the next state and whether a stuff bit follows this bit.
-const fn stuff_step(state: StuffState, bit: bool) -> (StuffState, bool) {
-    let value = state >= 5;
-    let length = state % 5;
-    if bit == value {
-        if length + 1 == 5 {
-            // Stuff bit of the opposite value: a run of one of that value.
-            (if value { 1 } else { 6 }, true)
-        } else {
-            (state + 1, false)
-        }
-    } else {
-        (if bit { 6 } else { 1 }, false)
-    }
-}
-
-/// Eight bits (most significant first) through the stuffer from each state: the next state and
-/// the stuff bits inserted.
-const STUFF_TABLE: [[(StuffState, u8); 256]; 10] = stuff_table();
-
-const fn stuff_table() -> [[(StuffState, u8); 256]; 10] {
-    let mut table = [[(0, 0); 256]; 10];
-    let mut state = 0;
-    while state < 10 {
-        let mut byte = 0;
-        while byte < 256 {
-            let mut current = state as StuffState;
-            let mut stuffed = 0;
-            let mut bit = 8;
-            while bit > 0 {
-                bit -= 1;
-                let (next, stuff) = stuff_step(current, (byte >> bit) & 1 == 1);
-                current = next;
-                stuffed += stuff as u8;
+/// `STUFF[k − 1][state][value]` = stuff bits inserted while sending the `k` low bits of `value`
+/// (most significant first) from `state`, in the high nibble, and the state after them in the
+/// low nibble. Built at compile time from the definition: after five equal bits one of the
+/// opposite value is inserted, and it starts the next run.
+static STUFF: [[[u8; 256]; 10]; 8] = {
+    let mut table = [[[0u8; 256]; 10]; 8];
+    let mut k = 1;
+    while k <= 8 {
+        let mut state = 0;
+        while state < 10 {
+            let mut value = 0;
+            while value < (1 << k) {
+                let mut last = state / 5;
+                let mut run = state % 5;
+                let mut stuffed = 0;
+                let mut bit = k;
+                while bit > 0 {
+                    bit -= 1;
+                    let b = (value >> bit) & 1;
+                    if b == last {
+                        run += 1;
+                    } else {
+                        last = b;
+                        run = 1;
+                    }
+                    if run == 5 {
+                        stuffed += 1;
+                        last ^= 1;
+                        run = 1;
+                    }
+                }
+                table[k - 1][state][value] = (stuffed << 4 | (last * 5 + run)) as u8;
+                value += 1;
             }
-            table[state][byte] = (current, stuffed);
-            byte += 1;
+            state += 1;
         }
-        state += 1;
+        k += 1;
     }
     table
+};
+
+/// `CRC15[k − 1][i]`: the CRC-15 (polynomial 0x4599) register after shifting the `k`-bit value
+/// `i` into a register holding `i` in its top `k` bits — the table of the `k`-bits-at-a-time
+/// update `crc' = (crc << k) ^ CRC15[k − 1][(crc >> (15 − k)) ^ value]`. For `k` = 8 it is the
+/// table `canframelen.c` carries.
+static CRC15: [[u16; 256]; 8] = {
+    let mut table = [[0u16; 256]; 8];
+    let mut k = 1;
+    while k <= 8 {
+        let mut i = 0;
+        while i < (1 << k) {
+            let mut crc = (i as u16) << (15 - k);
+            let mut step = 0;
+            while step < k {
+                crc = if crc & 0x4000 != 0 {
+                    ((crc << 1) ^ 0x4599) & 0x7FFF
+                } else {
+                    (crc << 1) & 0x7FFF
+                };
+                step += 1;
+            }
+            table[k - 1][i] = crc;
+            i += 1;
+        }
+        k += 1;
+    }
+    table
+};
+
+/// CRC-15 and stuff bits of a bit stream, fed in chunks of up to eight bits.
+struct Serial {
+    crc: u16,
+    state: u8,
+    stuffed: u32,
+}
+
+impl Serial {
+    #[inline(always)]
+    fn push(&mut self, value: u32, k: u32) {
+        let k_index = (k - 1) as usize;
+        let mask = (1u32 << k) - 1;
+        let index = ((u32::from(self.crc) >> (15 - k)) ^ value) & mask;
+        self.crc = ((self.crc << k) & 0x7FFF) ^ CRC15[k_index][index as usize];
+        self.stuff(value, k);
+    }
+
+    /// Stuffing only (the CRC field itself is not part of the CRC).
+    #[inline(always)]
+    fn stuff(&mut self, value: u32, k: u32) {
+        let value = value & ((1u32 << k) - 1);
+        let entry = STUFF[(k - 1) as usize][usize::from(self.state)][value as usize];
+        self.stuffed += u32::from(entry >> 4);
+        self.state = entry & 0x0F;
+    }
+}
+
+/// The serialiser state after SOF, arbitration and control field of a classic frame: constant
+/// per identifier, frame type and data length code, so a caller that counts many frames of one
+/// identifier may keep it ([`ClassicHeader::exact_bits`] then only serialises the data and CRC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClassicHeader {
+    crc: u16,
+    state: u8,
+    stuffed: u8,
+    bits: u8,
+    /// Data bytes on the wire: the DLC (at most 8) of a data frame, none for a remote frame.
+    len: u8,
+}
+
+impl ClassicHeader {
+    /// The header of a data frame with `len` (at most 8) data bytes.
+    pub fn data(id: Id, len: usize) -> Self {
+        let (raw, extended) = raw_id(id);
+        // `min(8)` makes the cast lossless.
+        ClassicHeader::raw(raw, extended, false, len.min(CLASSIC_MAX_LEN) as u8)
+    }
+
+    /// The header of a remote frame with data length code `dlc` (its low four bits).
+    pub fn remote(id: Id, dlc: u8) -> Self {
+        let (raw, extended) = raw_id(id);
+        ClassicHeader::raw(raw, extended, true, dlc & 0x0F)
+    }
+
+    /// The header from a raw identifier (11 or 29 low bits used), the RTR bit and the DLC field
+    /// (four low bits used; a data frame carries `min(dlc, 8)` bytes).
+    pub fn raw(id: u32, extended: bool, remote: bool, dlc: u8) -> Self {
+        let dlc = dlc & 0x0F;
+        let rtr = u32::from(remote);
+        let mut s = Serial {
+            crc: 0,
+            state: IDLE,
+            stuffed: 0,
+        };
+        let bits = if extended {
+            // SOF, base 11, SRR, IDE, extension 18, RTR, r1, r0, DLC: 39 bits.
+            let header = u64::from((id >> 18) & 0x7FF) << 27
+                | 0b11 << 25
+                | u64::from(id & 0x3_FFFF) << 7
+                | u64::from(rtr) << 6
+                | u64::from(dlc);
+            s.push((header >> 31) as u32, 8);
+            s.push((header >> 23) as u32, 8);
+            s.push((header >> 15) as u32, 8);
+            s.push((header >> 7) as u32, 8);
+            s.push(header as u32, 7);
+            39
+        } else {
+            // SOF, identifier 11, RTR, IDE, r0, DLC: 19 bits.
+            let header = (id & 0x7FF) << 7 | rtr << 6 | u32::from(dlc);
+            s.push(header >> 11, 8);
+            s.push(header >> 3, 8);
+            s.push(header, 3);
+            19
+        };
+        ClassicHeader {
+            crc: s.crc,
+            state: s.state,
+            // At most 39 / 4 stuff bits.
+            stuffed: s.stuffed as u8,
+            bits,
+            len: if remote { 0 } else { dlc.min(8) },
+        }
+    }
+
+    /// The data bytes the frame carries.
+    pub fn len(&self) -> u8 {
+        self.len
+    }
+
+    /// Whether the frame carries no data.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Exact bit length of the frame made of this header and `data`, including the
+    /// intermission. `data` gives the header's [`ClassicHeader::len`] bytes (missing ones count
+    /// as zero, extra ones are ignored).
+    #[inline]
+    pub fn exact_bits(&self, data: &[u8]) -> u32 {
+        self.stuffed_region(data) + CLASSIC_TAIL_BITS + INTERMISSION_BITS
+    }
+
+    /// The stuff bits of the frame with `data`.
+    #[inline]
+    pub fn stuff_bits(&self, data: &[u8]) -> u32 {
+        self.stuffed_region(data) - (u32::from(self.bits) + 8 * u32::from(self.len) + 15)
+    }
+
+    /// Bits of SOF .. CRC, stuff bits included.
+    #[inline]
+    fn stuffed_region(&self, data: &[u8]) -> u32 {
+        let mut s = Serial {
+            crc: self.crc,
+            state: self.state,
+            stuffed: u32::from(self.stuffed),
+        };
+        for i in 0..usize::from(self.len) {
+            s.push(u32::from(data.get(i).copied().unwrap_or(0)), 8);
+        }
+        let crc = u32::from(s.crc);
+        s.stuff(crc >> 7, 8);
+        s.stuff(crc, 7);
+        u32::from(self.bits) + 8 * u32::from(self.len) + 15 + s.stuffed
+    }
+}
+
+/// An identifier's raw value and format.
+fn raw_id(id: Id) -> (u32, bool) {
+    match id {
+        Id::Standard(id) => (u32::from(id.as_raw()), false),
+        Id::Extended(id) => (id.as_raw(), true),
+    }
+}
+
+/// The stuff bits of a classic frame (`data` of a data frame; none for a remote one).
+fn classic_stuff_bits(id: Id, remote: bool, dlc: u8, data: &[u8]) -> u32 {
+    let (raw, extended) = raw_id(id);
+    ClassicHeader::raw(raw, extended, remote, dlc).stuff_bits(data)
 }
 
 /// Bits of a CAN FD frame at each of its two bit rates.
@@ -709,18 +792,22 @@ mod test {
     #[test]
     fn crc_table_matches_canframelen() {
         // First entries of the table in canframelen.c.
-        assert_eq!(&CRC15_TABLE[..4], &[0x0000, 0x4599, 0x4EAB, 0x0B32]);
-        assert_eq!(CRC15_TABLE[255], 0x0095);
+        assert_eq!(&CRC15[7][..4], &[0x0000, 0x4599, 0x4EAB, 0x0B32]);
+        assert_eq!(CRC15[7][255], 0x0095);
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(20_000))]
         #[test]
         fn run_counting_matches_bit_by_bit_stuffing(
             raw in 0u32..0x2000_0000,
             extended: bool,
             remote: bool,
             data in proptest::collection::vec(proptest::num::u8::ANY, 0..=8),
+            runs: bool,
         ) {
+            // Half the cases with long runs of equal bits, where stuffing happens.
+            let data: Vec<u8> = if runs { data.iter().map(|b| b & 0x81).collect() } else { data };
             let id = if extended { eid(raw) } else { sid((raw & 0x7FF) as u16) };
             let (dlc, data) = if remote { ((raw % 16) as u8, &[][..]) } else { (data.len() as u8, &data[..]) };
             proptest::prop_assert_eq!(

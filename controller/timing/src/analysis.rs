@@ -88,7 +88,7 @@ struct Stream {
     /// Whether the cycle analysis wants this identifier's data frames.
     in_cycle: bool,
     /// Serialiser state of the identifier's frame header, for the exact bit count.
-    header: Option<load::Header>,
+    header: Option<protocol::bits::ClassicHeader>,
 }
 
 impl Stream {

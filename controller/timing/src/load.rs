@@ -5,13 +5,12 @@
 //! nominal and at the data bit rate. Error frames are reports of the local controller, not
 //! frames on the wire, and carry no bits.
 //!
-//! One exception, for speed: the exact count of a classic *data* frame (every frame of a
-//! classic bus) is computed here by [`exact_data_frame_bits`], which stuffs the whole frame as
-//! one 128-bit word — a table-driven CRC-15 and a bit-parallel search for runs of five —
-//! instead of bit by bit. A property test holds it equal to `protocol::bits` for random frames.
+//! The exact count of a classic data frame (every frame of a classic bus) keeps the serialised
+//! header of each identifier ([`ClassicHeader`]), so that only data and CRC are stuffed per
+//! frame.
 
 use embedded_can::{ExtendedId, Id, StandardId};
-use protocol::bits::{self, Stuffing};
+use protocol::bits::{self, ClassicHeader, Stuffing};
 use serde::Serialize;
 
 use crate::parse::{CanFrame, FrameKind};
@@ -76,10 +75,14 @@ impl BitCounter {
         self.bits_cached(frame, &mut None)
     }
 
-    /// [`BitCounter::bits`] with the caller's [`Header`] of the frame's identifier, which is
-    /// replaced when the length changes (`cache` must only ever see one identifier).
+    /// [`BitCounter::bits`] with the caller's [`ClassicHeader`] of the frame's identifier, which
+    /// is replaced when the length changes (`cache` must only ever see one identifier).
     #[inline]
-    pub fn bits_cached(&self, frame: &CanFrame, cache: &mut Option<Header>) -> Option<FrameBits> {
+    pub fn bits_cached(
+        &self,
+        frame: &CanFrame,
+        cache: &mut Option<ClassicHeader>,
+    ) -> Option<FrameBits> {
         let mut out = FrameBits::default();
         match frame.kind {
             FrameKind::Error => return None,
@@ -89,8 +92,13 @@ impl BitCounter {
                 let (none, worst) = self.classic[usize::from(frame.extended)][len];
                 let header = match cache {
                     // `len <= 8`.
-                    Some(header) if usize::from(header.dlc()) == len => *header,
-                    _ => *cache.insert(Header::new(frame.id, frame.extended, len as u8)),
+                    Some(header) if usize::from(header.len()) == len => *header,
+                    _ => *cache.insert(ClassicHeader::raw(
+                        frame.id,
+                        frame.extended,
+                        false,
+                        len as u8,
+                    )),
                 };
                 out.nominal = [none, worst, header.exact_bits(data)];
             }
@@ -112,194 +120,6 @@ impl BitCounter {
         }
         Some(out)
     }
-}
-
-/// Stuffing automaton: a state is the last bit on the wire and the length of its run
-/// (`last · 5 + run`, run 0..=4; the idle bus is state 5: recessive, no run yet).
-const IDLE: u8 = 5;
-
-/// `STUFF[k − 1][state][value]` = stuff bits inserted while sending the `k` low bits of `value`
-/// (most significant first) from `state`, in the high nibble, and the state after them in the
-/// low nibble. Built at compile time from the definition: after five equal bits one of the
-/// opposite value is inserted, and it starts the next run.
-static STUFF: [[[u8; 256]; 10]; 8] = {
-    let mut table = [[[0u8; 256]; 10]; 8];
-    let mut k = 1;
-    while k <= 8 {
-        let mut state = 0;
-        while state < 10 {
-            let mut value = 0;
-            while value < (1 << k) {
-                let mut last = state / 5;
-                let mut run = state % 5;
-                let mut stuffed = 0;
-                let mut bit = k;
-                while bit > 0 {
-                    bit -= 1;
-                    let b = (value >> bit) & 1;
-                    if b == last {
-                        run += 1;
-                    } else {
-                        last = b;
-                        run = 1;
-                    }
-                    if run == 5 {
-                        stuffed += 1;
-                        last ^= 1;
-                        run = 1;
-                    }
-                }
-                table[k - 1][state][value] = (stuffed << 4 | (last * 5 + run)) as u8;
-                value += 1;
-            }
-            state += 1;
-        }
-        k += 1;
-    }
-    table
-};
-
-/// `CRC15[k − 1][i]`: the CRC-15 (polynomial 0x4599) register after shifting the `k`-bit value
-/// `i` into a register holding `i` in its top `k` bits — the table of the `k`-bits-at-a-time
-/// update `crc' = (crc << k) ^ CRC15[k − 1][(crc >> (15 − k)) ^ value]`.
-static CRC15: [[u16; 256]; 8] = {
-    let mut table = [[0u16; 256]; 8];
-    let mut k = 1;
-    while k <= 8 {
-        let mut i = 0;
-        while i < (1 << k) {
-            let mut crc = (i as u16) << (15 - k);
-            let mut step = 0;
-            while step < k {
-                crc = if crc & 0x4000 != 0 {
-                    ((crc << 1) ^ 0x4599) & 0x7FFF
-                } else {
-                    (crc << 1) & 0x7FFF
-                };
-                step += 1;
-            }
-            table[k - 1][i] = crc;
-            i += 1;
-        }
-        k += 1;
-    }
-    table
-};
-
-/// CRC-15 and stuff bits of a bit stream, fed in chunks of up to eight bits.
-struct Serial {
-    crc: u16,
-    state: u8,
-    stuffed: u32,
-}
-
-impl Serial {
-    #[inline(always)]
-    fn push(&mut self, value: u32, k: u32) {
-        let k_index = (k - 1) as usize;
-        let mask = (1u32 << k) - 1;
-        let index = ((u32::from(self.crc) >> (15 - k)) ^ value) & mask;
-        self.crc = ((self.crc << k) & 0x7FFF) ^ CRC15[k_index][index as usize];
-        self.stuff(value, k);
-    }
-
-    /// Stuffing only (the CRC field itself is not part of the CRC).
-    #[inline(always)]
-    fn stuff(&mut self, value: u32, k: u32) {
-        let value = value & ((1u32 << k) - 1);
-        let entry = STUFF[(k - 1) as usize][usize::from(self.state)][value as usize];
-        self.stuffed += u32::from(entry >> 4);
-        self.state = entry & 0x0F;
-    }
-}
-
-/// The serialiser state after SOF, arbitration and control field of a classic data frame:
-/// constant per identifier and length, so callers may keep it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Header {
-    crc: u16,
-    state: u8,
-    stuffed: u8,
-    bits: u8,
-    dlc: u8,
-}
-
-impl Header {
-    /// The header of a classic data frame with `dlc` (≤ 8) data bytes.
-    pub fn new(id: u32, extended: bool, dlc: u8) -> Self {
-        let dlc = dlc.min(8);
-        let mut s = Serial {
-            crc: 0,
-            state: IDLE,
-            stuffed: 0,
-        };
-        let bits = if extended {
-            // SOF, base 11, SRR, IDE, extension 18, RTR, r1, r0, DLC: 39 bits.
-            let header = u64::from((id >> 18) & 0x7FF) << 27
-                | 0b11 << 25
-                | u64::from(id & 0x3_FFFF) << 7
-                | u64::from(dlc);
-            s.push((header >> 31) as u32, 8);
-            s.push((header >> 23) as u32, 8);
-            s.push((header >> 15) as u32, 8);
-            s.push((header >> 7) as u32, 8);
-            s.push(header as u32, 7);
-            39
-        } else {
-            // SOF, identifier 11, RTR, IDE, r0, DLC: 19 bits.
-            let header = (id & 0x7FF) << 7 | u32::from(dlc);
-            s.push(header >> 11, 8);
-            s.push(header >> 3, 8);
-            s.push(header, 3);
-            19
-        };
-        Header {
-            crc: s.crc,
-            state: s.state,
-            // At most 39 / 4 stuff bits.
-            stuffed: s.stuffed as u8,
-            bits,
-            dlc,
-        }
-    }
-
-    /// The data length this header announces.
-    pub fn dlc(&self) -> u8 {
-        self.dlc
-    }
-
-    /// Exact bit length of the frame made of this header and `data` (of the header's length),
-    /// including the intermission.
-    #[inline]
-    pub fn exact_bits(&self, data: &[u8]) -> u32 {
-        let data = &data[..data.len().min(usize::from(self.dlc))];
-        let mut s = Serial {
-            crc: self.crc,
-            state: self.state,
-            stuffed: u32::from(self.stuffed),
-        };
-        for &byte in data {
-            s.push(u32::from(byte), 8);
-        }
-        let crc = u32::from(s.crc);
-        s.stuff(crc >> 7, 8);
-        s.stuff(crc, 7);
-        // Stuffed region, then CRC delimiter, ACK slot, ACK delimiter, EOF and intermission.
-        u32::from(self.bits)
-            + 8 * u32::from(self.dlc)
-            + 15
-            + s.stuffed
-            + 10
-            + bits::INTERMISSION_BITS
-    }
-}
-
-/// Exact bit length of a classic data frame, including the intermission: the same count as
-/// [`protocol::bits::data_frame_bits`] with [`Stuffing::Exact`] (the data length is the DLC;
-/// bytes beyond eight are ignored).
-pub fn exact_data_frame_bits(id: u32, extended: bool, data: &[u8]) -> u32 {
-    let len = data.len().min(8) as u8;
-    Header::new(id, extended, len).exact_bits(data)
 }
 
 fn to_id(frame: &CanFrame) -> Option<Id> {
@@ -566,30 +386,6 @@ mod test {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(20_000))]
-        #[test]
-        fn fast_exact_count_equals_protocol(
-            id in 0u32..0x2000_0000,
-            extended in proptest::bool::ANY,
-            data in proptest::collection::vec(proptest::num::u8::ANY, 0..=8),
-            zeros in proptest::bool::ANY,
-        ) {
-            // Half the cases with long runs of equal bits, where stuffing happens.
-            let data: Vec<u8> = if zeros { data.iter().map(|b| b & 0x81).collect() } else { data };
-            let (id, frame_id) = if extended {
-                (id, Id::Extended(ExtendedId::new(id).unwrap()))
-            } else {
-                let id = id & 0x7FF;
-                (id, Id::Standard(StandardId::new(id as u16).unwrap()))
-            };
-            proptest::prop_assert_eq!(
-                exact_data_frame_bits(id, extended, &data),
-                bits::data_frame_bits(frame_id, &data, Stuffing::Exact)
-            );
-        }
-    }
-
-    proptest::proptest! {
         #[test]
         fn unstuffed_and_worst_case_depend_on_format_and_length_only(
             id in 0u32..0x2000_0000,
@@ -608,30 +404,6 @@ mod test {
                 worst,
                 bits::data_frame_bits(frame_id, &data, Stuffing::WorstCase)
             );
-        }
-    }
-
-    #[test]
-    fn fast_exact_count_on_extremes() {
-        for (id, extended) in [(0, false), (0x7FF, false), (0, true), (0x1FFF_FFFF, true)] {
-            for data in [
-                &[][..],
-                &[0; 8],
-                &[0xFF; 8],
-                &[0xAA; 8],
-                &[0x0F, 0xF0, 0x00, 0xFF],
-            ] {
-                let frame_id = if extended {
-                    Id::Extended(ExtendedId::new(id).unwrap())
-                } else {
-                    Id::Standard(StandardId::new(id as u16).unwrap())
-                };
-                assert_eq!(
-                    exact_data_frame_bits(id, extended, data),
-                    bits::data_frame_bits(frame_id, data, Stuffing::Exact),
-                    "{id:#x} {extended} {data:?}"
-                );
-            }
         }
     }
 
