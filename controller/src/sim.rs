@@ -131,10 +131,13 @@ pub async fn run_async(
             ..SimFaults::default()
         },
         lookahead,
+        // The run's recording: kept whole, read once the run is over.
+        tap_capacity: usize::MAX,
         ..SimConfig::classic(config.bus.control.clone(), config.bus.bitrate)
     });
     let plant_link = SimBus::new(SimConfig {
         lookahead,
+        tap_capacity: usize::MAX,
         ..SimConfig::ideal_fd(config.bus.plant_link.clone())
     });
     let created = Instant::now();
@@ -214,23 +217,6 @@ pub async fn run_async(
             })
         })
         .collect();
-    // Drain the taps while the run goes on, so that they never overflow.
-    let control_frames = tokio::spawn(async move {
-        let mut v = Vec::new();
-        while let Some(r) = control_tap.recv().await {
-            v.push(r);
-        }
-        v
-    });
-    let truth = tokio::spawn(async move {
-        let mut v = Vec::new();
-        while let Some(r) = plant_tap.recv().await {
-            if let Ok(state) = PlantState::from_frame(&r.frame) {
-                v.push((r.timestamp, state));
-            }
-        }
-        v
-    });
 
     let run_options = RunOptions {
         duration: Some(Duration::from_secs_f64(config.scenario.duration_s)),
@@ -264,8 +250,10 @@ pub async fn run_async(
     let bus_load = control.stats().load();
     control.shutdown();
     plant_link.shutdown();
-    let control_frames = control_frames.await.unwrap_or_default();
-    let truth = truth.await.unwrap_or_default();
+    let control_frames: Vec<_> = std::iter::from_fn(|| control_tap.try_recv()).collect();
+    let truth: Vec<_> = std::iter::from_fn(|| plant_tap.try_recv())
+        .filter_map(|r| Some((r.timestamp, PlantState::from_frame(&r.frame).ok()?)))
+        .collect();
     let report = report?;
     let rows = recorder.finish()?;
     let epoch = SimConfig::default().epoch;
