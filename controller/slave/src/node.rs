@@ -1,6 +1,6 @@
 //! The slave node: NMT state machine, SDO server, heartbeats, PDO scheduling, EMCY.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
 use embedded_can::Frame;
@@ -184,6 +184,8 @@ pub struct Slave<D> {
     rpdos: Vec<RpdoMonitor>,
     params: ParamCache,
     counters: Counters,
+    /// [`Slave::next_deadline`] as last computed; forgotten by every call that may move a timer.
+    deadline: Cell<Option<Option<Duration>>>,
 }
 
 /// The communication parameters and mappings of PDOs 1..=[`MAX_PDOS`] in both directions, as
@@ -303,6 +305,7 @@ impl<D: ObjectDictionary> Slave<D> {
             rpdos,
             params: ParamCache::default(),
             counters: Counters::default(),
+            deadline: Cell::new(None),
         }
     }
 
@@ -324,6 +327,7 @@ impl<D: ObjectDictionary> Slave<D> {
     /// Return the dictionary for the application's updates. Call [`Slave::reconfigure`] after
     /// changing communication parameters (0x1016, 0x1017, PDO parameters) this way.
     pub fn od_mut(&mut self) -> &mut D {
+        self.deadline.set(None);
         &mut self.od
     }
 
@@ -339,6 +343,7 @@ impl<D: ObjectDictionary> Slave<D> {
 
     /// Send the boot-up message and enter pre-operational.
     pub fn boot<F: Frame>(&mut self, now: Duration) -> Output<F> {
+        self.deadline.set(None);
         let mut out = Output::default();
         let from = self.state;
         self.boot_into(now, from, &mut out);
@@ -368,6 +373,7 @@ impl<D: ObjectDictionary> Slave<D> {
 
     /// Re-read the heartbeat and PDO parameters from the dictionary.
     pub fn reconfigure(&mut self, now: Duration) {
+        self.deadline.set(None);
         let period = self.producer_period_ms();
         let wanted = (period > 0).then(|| Duration::from_millis(u64::from(period)));
         if self.producer.period() != wanted {
@@ -412,6 +418,7 @@ impl<D: ObjectDictionary> Slave<D> {
 
     /// Process one received frame.
     pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+        self.deadline.set(None);
         let Ok(cob) = frame_cob_id(frame) else {
             return Output::default();
         };
@@ -689,6 +696,7 @@ impl<D: ObjectDictionary> Slave<D> {
     /// Run the timers: heartbeat producer and consumer, TPDO event timers, RPDO deadlines.
     /// Before [`Slave::boot`] this boots the node.
     pub fn poll<F: Frame>(&mut self, now: Duration) -> Output<F> {
+        self.deadline.set(None);
         let mut out = Output::default();
         if self.state == NmtState::BootUp {
             self.boot_into(now, NmtState::BootUp, &mut out);
@@ -736,7 +744,17 @@ impl<D: ObjectDictionary> Slave<D> {
 
     /// Return when [`Slave::poll`] must next run, `None` if no timer is armed.
     pub fn next_deadline(&self) -> Option<Duration> {
-        // Called before every wait of a node loop: no allocation.
+        // Called before every wait of a node loop, and kept until a call moves a timer.
+        if let Some(deadline) = self.deadline.get() {
+            return deadline;
+        }
+        let deadline = self.compute_next_deadline();
+        self.deadline.set(Some(deadline));
+        deadline
+    }
+
+    fn compute_next_deadline(&self) -> Option<Duration> {
+        // No allocation.
         let pdo = self.state.pdo_allowed();
         let tpdos = self.tpdos.iter().filter(|_| pdo).map(|t| t.next_due);
         let rpdos = self

@@ -294,6 +294,28 @@ fn sdo_upload_and_download() {
     assert_eq!(slave.counters().sdo_aborts, 0);
 }
 
+/// The next deadline is kept between calls, and every call that may move a timer forgets it.
+#[test]
+fn the_next_deadline_follows_every_change() {
+    let mut slave = booted();
+    let first = slave.next_deadline();
+    assert_eq!(slave.next_deadline(), first, "asked twice, the same");
+    // From the device side: a new heartbeat period, taken over by `reconfigure`.
+    slave
+        .od_mut()
+        .set(ObjectAddr::new(0x1017, 0), Value::U16(20))
+        .unwrap();
+    slave.reconfigure(ms(3));
+    assert_eq!(slave.next_deadline(), Some(ms(23)));
+    // A heartbeat sent by `poll` moves the producer's deadline on.
+    let out: Output<TestFrame> = slave.poll(ms(23));
+    assert_eq!(out.frames.len(), 1);
+    assert_eq!(slave.next_deadline(), Some(ms(43)));
+    // Over SDO, through `handle_frame`.
+    sdo(&mut slave, ms(30), download(0x1017, 0, &[0x0A, 0x00]));
+    assert_eq!(slave.next_deadline(), Some(ms(40)));
+}
+
 #[test]
 fn sdo_abort_codes() {
     let mut slave = booted();
