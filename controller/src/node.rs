@@ -14,6 +14,7 @@ use std::future::Future;
 use std::pin::pin;
 use std::time::Duration;
 
+use bus::gated::Gated;
 use bus::{Bus, Frame, Received};
 use nalgebra::DVector;
 use protocol::NodeId;
@@ -98,7 +99,9 @@ pub async fn run<B: Bus>(
             iface: iface.clone(),
             source,
         })?;
-    let mut shutdown = pin!(shutdown);
+    // Polled on every turn of the loop; behind the gate only after it woke the task.
+    let shutdown = pin!(shutdown);
+    let mut shutdown = Gated::new(shutdown);
     let mut table = NodeTable::new(&[ids.drive, ids.cart, ids.pendulum]);
     let mut rx = RxCounters::default();
     let mut backlog: Vec<Received> = Vec::new();
