@@ -243,7 +243,7 @@ async fn serve<C: Bus, P: Bus, K: Fn() -> Timestamp>(
         // states stamped up to a control frame are taken before it is answered, a later one
         // only after.
         let received = if truth.ahead.is_some() {
-            match ready_now(control.recv()).await {
+            match control.recv_if_ready().await {
                 Some(received) => received,
                 None => {
                     if let Some(state) = truth.ahead.take() {
@@ -395,7 +395,7 @@ impl Truth {
         loop {
             let item = match self.ahead.take() {
                 Some(item) => item,
-                None => match ready_now(plant_link.recv()).await {
+                None => match plant_link.recv_if_ready().await {
                     Some(item) => item,
                     None => return Ok(()),
                 },

@@ -83,6 +83,22 @@ pub trait Bus: Send {
     /// Bus events as above; [`Error::Closed`] once the transport is gone ([`Error::is_fatal`]).
     fn recv(&mut self) -> impl Future<Output = Result<Received, Error>> + Send;
 
+    /// What [`Bus::recv`] would return at once, if anything: `None` when nothing is waiting.
+    /// For draining what has arrived without waiting for more.
+    ///
+    /// The default polls `recv` once (with the task's waker, so a later frame still wakes the
+    /// task); a transport with a cheaper look at its queue overrides it.
+    fn recv_if_ready(&mut self) -> impl Future<Output = Option<Result<Received, Error>>> + Send {
+        async {
+            let mut recv = std::pin::pin!(self.recv());
+            std::future::poll_fn(|cx| match recv.as_mut().poll(cx) {
+                std::task::Poll::Ready(item) => std::task::Poll::Ready(Some(item)),
+                std::task::Poll::Pending => std::task::Poll::Ready(None),
+            })
+            .await
+        }
+    }
+
     /// Replaces the receive filters: a frame is received if it matches any of them; an empty
     /// slice receives nothing. Before the first call everything is received.
     ///
@@ -163,6 +179,14 @@ impl Bus for AnyBus {
         }
     }
 
+    async fn recv_if_ready(&mut self) -> Option<Result<Received, Error>> {
+        match self {
+            AnyBus::Sim(bus) => bus.recv_if_ready().await,
+            #[cfg(target_os = "linux")]
+            AnyBus::SocketCan(bus) => bus.recv_if_ready().await,
+        }
+    }
+
     fn set_filters(&mut self, filters: &[Filter]) -> Result<(), Error> {
         match self {
             AnyBus::Sim(bus) => bus.set_filters(filters),
@@ -207,6 +231,10 @@ impl<B: Bus + ?Sized> Bus for &mut B {
 
     fn recv(&mut self) -> impl Future<Output = Result<Received, Error>> + Send {
         (**self).recv()
+    }
+
+    fn recv_if_ready(&mut self) -> impl Future<Output = Option<Result<Received, Error>>> + Send {
+        (**self).recv_if_ready()
     }
 
     fn set_filters(&mut self, filters: &[Filter]) -> Result<(), Error> {

@@ -1234,6 +1234,11 @@ impl Bus for SimPort {
         .await
     }
 
+    /// [`SimPort::try_recv`]: no future, no wake-up arranged.
+    async fn recv_if_ready(&mut self) -> Option<Result<Received, Error>> {
+        self.try_recv()
+    }
+
     fn set_filters(&mut self, filters: &[Filter]) -> Result<(), Error> {
         let mut state = self.handle.inner.lock();
         state.ports[self.index].filters = Some(filters.to_vec());

@@ -738,6 +738,55 @@ async fn any_bus_wraps_a_sim_port() {
     assert_eq!(rx.frame.raw_id(), 0x181);
 }
 
+/// A transport with only the required methods: `recv_if_ready` is the trait's default.
+struct Plain(SimPort);
+
+impl Bus for Plain {
+    async fn send(&mut self, frame: &Frame) -> Result<(), Error> {
+        self.0.send(frame).await
+    }
+
+    async fn recv(&mut self) -> Result<Received, Error> {
+        self.0.recv().await
+    }
+
+    fn set_filters(&mut self, filters: &[Filter]) -> Result<(), Error> {
+        self.0.set_filters(filters)
+    }
+
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+
+    fn now(&self) -> Timestamp {
+        self.0.now()
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn recv_if_ready_takes_what_is_waiting_and_never_waits() {
+    let link = SimBus::new(SimConfig::ideal_fd("vcan1"));
+    let mut drive = link.port("drive");
+    let mut fast = link.port("fast");
+    let mut plain = Plain(link.port("plain"));
+    for byte in 0..2 {
+        drive.send(&frame(0x010, &[byte])).await.unwrap();
+    }
+    let mut got = (Vec::new(), Vec::new());
+    while let Some(item) = fast.recv_if_ready().await {
+        got.0.push(item.unwrap().frame.data()[0]);
+    }
+    while let Some(item) = plain.recv_if_ready().await {
+        got.1.push(item.unwrap().frame.data()[0]);
+    }
+    assert_eq!(got, (vec![0, 1], vec![0, 1]));
+    // Nothing waiting: `None` at once, without the clock moving.
+    let before = Instant::now();
+    assert!(plain.recv_if_ready().await.is_none());
+    assert!(fast.recv_if_ready().await.is_none());
+    assert_eq!(Instant::now(), before);
+}
+
 #[tokio::test(start_paused = true)]
 async fn a_timed_bus_and_an_ideal_link_run_side_by_side() {
     let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
