@@ -143,6 +143,15 @@ pub async fn run_async(
     let created = Instant::now();
     let mut control_tap = control.tap();
     let mut plant_tap = plant_link.tap();
+    // Room for the whole recording as the default catalogue fills it: a SYNC, four TPDOs and
+    // a command per cycle, heartbeats; a plant state per published physics step.
+    let duration_s = config.scenario.duration_s.clamp(0.0, 3600.0);
+    control_tap.reserve((duration_s / config.timing.sample_period_s * 8.0) as usize + 256);
+    plant_tap.reserve(
+        (duration_s * config.drive.physics_rate_hz
+            / f64::from(config.drive.plant_state_every.max(1))) as usize
+            + 256,
+    );
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let stopped = |mut rx: watch::Receiver<bool>| async move {
@@ -229,7 +238,8 @@ pub async fn run_async(
         let (port, config, plan) = (control.port("controller"), config.clone(), plan.clone());
         let stop = stopped(stop_rx.clone());
         async move {
-            let mut recorder = Recorder::Memory(Vec::new());
+            let cycles = (duration_s / config.timing.sample_period_s) as usize + 64;
+            let mut recorder = Recorder::Memory(Vec::with_capacity(cycles));
             let report = node::run(port, &config, plan, run_options, &mut recorder, stop).await;
             (report, recorder)
         }
@@ -250,8 +260,10 @@ pub async fn run_async(
     let bus_load = control.stats().load();
     control.shutdown();
     plant_link.shutdown();
-    let control_frames: Vec<_> = std::iter::from_fn(|| control_tap.try_recv()).collect();
-    let truth: Vec<_> = std::iter::from_fn(|| plant_tap.try_recv())
+    let control_frames = Vec::from(control_tap.take_all());
+    let truth: Vec<_> = plant_tap
+        .take_all()
+        .into_iter()
         .filter_map(|r| Some((r.timestamp, PlantState::from_frame(&r.frame).ok()?)))
         .collect();
     let report = report?;

@@ -306,6 +306,19 @@ impl SimTap {
     pub fn try_recv(&mut self) -> Option<TapRecord> {
         self.inner.lock().taps[self.index].records.pop_front()
     }
+
+    /// Every record waiting, oldest first, taken at once.
+    pub fn take_all(&mut self) -> VecDeque<TapRecord> {
+        std::mem::take(&mut self.inner.lock().taps[self.index].records)
+    }
+
+    /// Make room for `additional` more records than are waiting (a hint: the tap's capacity
+    /// is [`SimConfig::tap_capacity`] whatever is reserved).
+    pub fn reserve(&mut self, additional: usize) {
+        self.inner.lock().taps[self.index]
+            .records
+            .reserve(additional);
+    }
 }
 
 impl Drop for SimTap {
