@@ -39,9 +39,10 @@
 //!
 //! * a single bus task decides transmissions. It works only when every other task is idle
 //!   (`yield_now`, which the current-thread scheduler resumes once its run queue is empty), so
-//!   all frames queued at one instant arbitrate together. After a delivery it is enough that the
-//!   tasks the delivery woke have run and wait in `recv` again: the bus task then re-queues itself
-//!   behind them instead (a runtime turn saved per frame). A frame sent at that instant by a task
+//!   all frames queued at one instant arbitrate together. Usually it need not wait that long: it
+//!   re-queues itself behind the tasks that were ready when it was woken (by a send, by its own
+//!   delivery, by its timer), and once they have run and every port's owner waits in `recv`
+//!   again, it goes on (a runtime turn saved per frame). A frame sent at that instant by a task
 //!   that a receiver woke by other means (a channel, say) may therefore miss the instant's
 //!   arbitration: a node should receive and send on its own port, in its own task. The future a
 //!   runtime blocks on is polled only between batches of tasks, so for a receiver there the bus
@@ -820,19 +821,14 @@ async fn requeue() {
 
 async fn drive(inner: Arc<Inner>) {
     let mut timer: Option<Pin<Box<Sleep>>> = None;
-    let mut delivered = false;
     loop {
-        // Resumed once whatever may still be sent at this instant is queued. After a delivery
-        // it is enough that the receivers it woke have run and wait again (the common case,
-        // and cheap: no runtime turn); otherwise, or when one of them is busy elsewhere, the
-        // scheduler must have run every other ready task (`yield_now`, resumed once the run
-        // queue is empty).
-        if !delivered
-            || !{
-                requeue().await;
-                receivers_waiting(&inner)
-            }
-        {
+        // Resumed once whatever may still be sent at this instant is queued: behind every task
+        // that was ready when the bus task was woken (by a send, a delivery of its own, its
+        // timer), it is enough that each port's owner waits in `recv` again — the common case,
+        // and cheap: no runtime turn. When one of them is busy elsewhere, the scheduler must
+        // have run every other ready task (`yield_now`, resumed once the run queue is empty).
+        requeue().await;
+        if !receivers_waiting(&inner) {
             tokio::task::yield_now().await;
         }
         let wait = {
@@ -845,7 +841,6 @@ async fn drive(inner: Arc<Inner>) {
             }
             wait
         };
-        delivered = matches!(wait, Wait::Quiesce);
         match wait {
             Wait::Quiesce => {}
             Wait::Until(at) => {
