@@ -11,7 +11,7 @@
 //! Heartbeats go out on their own period; every node's heartbeat is watched.
 
 use std::future::Future;
-use std::pin::pin;
+use std::pin::{Pin, pin};
 use std::time::Duration;
 
 use bus::gated::Gated;
@@ -25,7 +25,7 @@ use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::od;
 use protocol::sdo::SdoData;
 use protocol::sync::SyncRepr;
-use tokio::time::{Instant, sleep_until};
+use tokio::time::{Instant, Sleep, sleep_until};
 use tracing::{debug, info, warn};
 
 use crate::control::estimator::{Estimator, FiniteDifference};
@@ -218,6 +218,10 @@ pub async fn run<B: Bus>(
     let linger_cycles = (0.5 / config.timing.sample_period_s).ceil() as u32;
 
     let mut timer = pin!(sleep_until(next_sync));
+    // The compute deadline has a timer of its own, dropped once both encoders are in: moving
+    // one timer from the deadline back out to the next SYNC would leave the runtime a wake-up
+    // at the deadline anyway (tokio moves a timer to a later instant lazily).
+    let mut compute_timer: Pin<&mut Option<Sleep>> = pin!(None);
     let report = |stop: StopCause, cycles, late_cycles, rx, cycle: &Cycle| Report {
         stop,
         cycles,
@@ -241,11 +245,7 @@ pub async fn run<B: Bus>(
         };
     }
     loop {
-        let wake = [Some(next_sync), Some(next_heartbeat), compute_at]
-            .into_iter()
-            .flatten()
-            .min()
-            .unwrap_or(next_sync);
+        let wake = next_sync.min(next_heartbeat);
         if timer.deadline() != wake {
             timer.as_mut().reset(wake);
         }
@@ -304,6 +304,7 @@ pub async fn run<B: Bus>(
                     }
                     if compute_at.is_some() && cycle.both_encoders_fresh() {
                         compute_at = None;
+                        compute_timer.set(None);
                         compute_now = true;
                     }
                 }
@@ -318,6 +319,12 @@ pub async fn run<B: Bus>(
                 }
             },
             () = &mut timer => {}
+            () = async {
+                match compute_timer.as_mut().as_pin_mut() {
+                    Some(deadline) => deadline.await,
+                    None => std::future::pending().await,
+                }
+            } => {}
         }
         // The timers are checked after whichever branch woke the loop: one that wakes late, or
         // only for frames (a flood), past a deadline still sends the heartbeat, and this
@@ -334,6 +341,7 @@ pub async fn run<B: Bus>(
         // The compute deadline passed without both encoders: compute with what there is.
         if !compute_now && compute_at.is_some_and(|t| now >= t) {
             compute_at = None;
+            compute_timer.set(None);
             late_cycles += 1;
             compute_now = true;
         }
@@ -411,6 +419,7 @@ pub async fn run<B: Bus>(
             cycle.boot_time = Some(sync_sent_at.saturating_duration_since(started));
         }
         compute_at = Some(next_sync + compute_offset);
+        compute_timer.set(compute_at.map(sleep_until));
         // The absolute grid: a late SYNC does not shift the following ones.
         next_sync += period;
         while next_sync <= sync_sent_at {
