@@ -141,7 +141,25 @@ pub struct DriveNode {
     published: u64,
     /// Publish the newest state at every call too (see [`DriveNode::publish_on_every_call`]).
     publish_on_call: bool,
+    /// What the process values in the dictionary were last computed from.
+    process_inputs: Option<ProcessInputs>,
     counters: Counters,
+}
+
+/// Everything the process values (0x6041, 0x6061, 0x6064, 0x606C, 0x2011) follow from: while
+/// it stays the same, so do they.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ProcessInputs {
+    steps: u64,
+    state: State,
+    controlword: u16,
+    mode: ModeOfOperation,
+    // Bit patterns: a NaN is equal to itself here.
+    setpoint: u64,
+    demand: u64,
+    input: u64,
+    saturated: bool,
+    beyond_limit: bool,
 }
 
 impl DriveNode {
@@ -183,6 +201,7 @@ impl DriveNode {
             publish_every: u64::from(config.drive.plant_state_every.max(1)),
             published: 0,
             publish_on_call: false,
+            process_inputs: None,
             counters: Counters::default(),
         }
     }
@@ -252,6 +271,7 @@ impl DriveNode {
     /// Boot: the boot-up message, pre-operational, CiA 402 Switch on disabled. What it
     /// produces is appended to `out`, as for every call of the node.
     pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        self.process_inputs = None;
         self.advance(now, out);
         let core = self.slave.boot::<F>(now);
         out.frames.extend(core.frames);
@@ -606,6 +626,8 @@ impl DriveNode {
                     }
                 }
                 Event::Reset(scope) => {
+                    // A reset puts dictionary values back to their defaults.
+                    self.process_inputs = None;
                     if scope == Reset::Application {
                         self.init_cia402();
                         self.apply_servo_objects();
@@ -724,6 +746,21 @@ impl DriveNode {
     }
 
     fn refresh_process_values(&mut self) {
+        let inputs = ProcessInputs {
+            steps: self.sim.steps(),
+            state: self.state,
+            controlword: self.controlword.0,
+            mode: self.mode,
+            setpoint: self.setpoint.to_bits(),
+            demand: self.demand.to_bits(),
+            input: self.input.to_bits(),
+            saturated: self.saturated,
+            beyond_limit: self.beyond_limit,
+        };
+        if self.process_inputs == Some(inputs) {
+            return;
+        }
+        self.process_inputs = Some(inputs);
         let s = self.sim.plant().state();
         let (position, velocity) = match self.sim.plant() {
             Plant::Cart(_) => (s[0], s[1]),

@@ -843,6 +843,24 @@ fn nmt_reset_node_boots_again_with_the_drive_disabled() {
     assert_eq!(bench.node.state(), State::SwitchOnDisabled);
 }
 
+/// The process values are kept while nothing they follow from changes; a reset, which puts
+/// the dictionary back to its defaults, writes them again even then.
+#[test]
+fn process_values_are_written_again_after_a_reset_that_changes_nothing_else() {
+    let mut bench = Bench::cart();
+    bench.enable();
+    bench.send(NMT, &[0x81, 0x01]);
+    let statusword = bench.statusword();
+    assert_ne!(statusword, 0, "switch on disabled has bits set");
+    // The same reset again at the same instant: the node's state is as it was.
+    bench.send(NMT, &[0x81, 0x01]);
+    assert_eq!(bench.statusword(), statusword);
+    assert_eq!(
+        u16::from_le_bytes(bench.sdo_read(0x6041, 0)[4..6].try_into().unwrap()),
+        statusword
+    );
+}
+
 #[test]
 fn nmt_stop_quick_stops_the_axis() {
     let mut config = rig::Config::default();
