@@ -731,7 +731,12 @@ impl Cycle {
         } else {
             State::OperationEnabled
         };
-        if self.phase == Phase::Enabling && self.drive_state == Some(ready) {
+        // Balancing needs both positions: an encoder that missed its NMT start (a lost frame)
+        // sends none until it is started again, and the loop must not balance blind meanwhile.
+        if self.phase == Phase::Enabling
+            && self.drive_state == Some(ready)
+            && self.seen == [true; 2]
+        {
             self.phase = if plan.swing_up {
                 Phase::SwingUp
             } else {

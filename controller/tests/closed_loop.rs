@@ -435,22 +435,27 @@ fn saturation_is_recovered_marked_and_never_exceeded_on_the_bus() {
     }
 }
 
+/// `config/lossy-bus.toml`: 5 % of the frames lost, the tolerances raised to match. Every seed
+/// balances — among them runs that lose three heartbeats in a row, and one (seed 7) that loses
+/// the NMT start of an encoder, which the loop then starts again before it balances.
 #[test]
 fn five_percent_frame_loss_still_balances() {
-    let c = config(|c| {
+    let text = include_str!("../../config/lossy-bus.toml");
+    let lossy = rig::Config::from_toml_str(text).expect("config/lossy-bus.toml is valid");
+    assert_eq!(lossy.scenario.bus_faults.drop_probability, 0.05);
+    for seed in 0..8 {
+        let mut c = lossy.clone();
+        c.scenario.seed = seed;
         c.scenario.steps.clear();
-        c.scenario.bus_faults.drop_probability = 0.05;
-        // A lossy bus needs the tolerances to match: three lost frames in a row are common here.
-        c.controller.stale_cycles = 6;
-        c.timing.rpdo_timeout_periods = 8;
-    });
-    let out = run(&c, SimOptions::default());
-    assert_eq!(out.stop, StopCause::Requested);
-    let late: Vec<_> = truth(&out)
-        .into_iter()
-        .filter(|(t, _, _)| *t > 1.0)
-        .collect();
-    assert!(max_abs(late.iter().map(|s| s.2)).to_degrees() < 2.0);
+        let out = run(&c, SimOptions::default());
+        assert_eq!(out.stop, StopCause::Requested, "seed {seed}");
+        let late: Vec<_> = truth(&out)
+            .into_iter()
+            .filter(|(t, _, _)| *t > 1.0)
+            .collect();
+        let peak = max_abs(late.iter().map(|s| s.2)).to_degrees();
+        assert!(peak < 2.0, "seed {seed}: {peak}°");
+    }
 }
 
 #[test]
