@@ -212,15 +212,15 @@ pub async fn run<B: Bus>(
         soft_limit: config.controller.soft_limit,
     };
     let compute_offset = period / 2;
-    let mut compute_at: Option<Instant> = None;
     let mut sync_sent_at = Instant::now();
     // How many cycles the drive gets to come to rest after a stop before the master gives up.
     let linger_cycles = (0.5 / config.timing.sample_period_s).ceil() as u32;
 
     let mut timer = pin!(sleep_until(next_sync));
-    // The compute deadline has a timer of its own, dropped once both encoders are in: moving
-    // one timer from the deadline back out to the next SYNC would leave the runtime a wake-up
-    // at the deadline anyway (tokio moves a timer to a later instant lazily).
+    // This cycle's compute deadline, on a timer of its own, dropped once both encoders are in
+    // (`None` outside that wait): moving one timer from the deadline back out to the next SYNC
+    // would leave the runtime a wake-up at the deadline anyway (tokio moves a timer to a later
+    // instant lazily).
     let mut compute_timer: Pin<&mut Option<Sleep>> = pin!(None);
     let report = |stop: StopCause, cycles, late_cycles, rx, cycle: &Cycle| Report {
         stop,
@@ -302,8 +302,7 @@ pub async fn run<B: Bus>(
                             }
                         }
                     }
-                    if compute_at.is_some() && cycle.both_encoders_fresh() {
-                        compute_at = None;
+                    if compute_timer.is_some() && cycle.both_encoders_fresh() {
                         compute_timer.set(None);
                         compute_now = true;
                     }
@@ -339,8 +338,13 @@ pub async fn run<B: Bus>(
             }
         }
         // The compute deadline passed without both encoders: compute with what there is.
-        if !compute_now && compute_at.is_some_and(|t| now >= t) {
-            compute_at = None;
+        if !compute_now
+            && compute_timer
+                .as_ref()
+                .get_ref()
+                .as_ref()
+                .is_some_and(|deadline| now >= deadline.deadline())
+        {
             compute_timer.set(None);
             late_cycles += 1;
             compute_now = true;
@@ -418,8 +422,7 @@ pub async fn run<B: Bus>(
         if cycle.boot_time.is_none() && cycle.balancing_since.is_some() {
             cycle.boot_time = Some(sync_sent_at.saturating_duration_since(started));
         }
-        compute_at = Some(next_sync + compute_offset);
-        compute_timer.set(compute_at.map(sleep_until));
+        compute_timer.set(Some(sleep_until(next_sync + compute_offset)));
         // The absolute grid: a late SYNC does not shift the following ones.
         next_sync += period;
         while next_sync <= sync_sent_at {

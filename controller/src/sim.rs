@@ -157,21 +157,19 @@ pub async fn run_async(
     let stopped = |mut rx: watch::Receiver<bool>| async move {
         let _ = rx.wait_for(|s| *s).await;
     };
-    // The emulators read the simulated bus's own clock: exact receive-time bookkeeping.
-    let clock = control.clone();
-    let drive = tokio::spawn(drive_emulator::run_with_clock(
+    let buses = (&control, &plant_link);
+    let drive = tokio::spawn(emulator(
+        Emulator::Drive,
         config.clone(),
-        control.port("drive"),
-        plant_link.port("drive"),
-        move || clock.now(),
+        buses,
+        "drive",
         stopped(stop_rx.clone()),
     ));
-    let clock = control.clone();
-    let encoders = tokio::spawn(encoder_emulator::run_with_clock(
+    let encoders = tokio::spawn(emulator(
+        Emulator::Encoders,
         config.clone(),
-        control.port("encoders"),
-        plant_link.port("encoders"),
-        move || clock.now(),
+        buses,
+        "encoders",
         stopped(stop_rx.clone()),
     ));
     for &(who, at) in &options.kill {
@@ -191,38 +189,19 @@ pub async fn run_async(
         .map(|(i, &(who, at))| {
             let (config, stop) = (config.clone(), stopped(stop_rx.clone()));
             let ended = stopped(stop_rx.clone());
-            let (control, plant_link, clock) =
-                (control.clone(), plant_link.clone(), control.clone());
-            let name = move |base: &str| format!("{base}#{}", i + 2);
+            let (control, plant_link) = (control.clone(), plant_link.clone());
+            let base = match who {
+                Emulator::Drive => "drive",
+                Emulator::Encoders => "encoders",
+            };
+            let name = format!("{base}#{}", i + 2);
             tokio::spawn(async move {
                 tokio::select! {
                     () = tokio::time::sleep_until(created + at) => {}
                     // The run ended before the restart was due.
                     () = ended => return Ok(()),
                 }
-                let now = move || clock.now();
-                match who {
-                    Emulator::Drive => drive_emulator::run_with_clock(
-                        config,
-                        control.port(name("drive")),
-                        plant_link.port(name("drive")),
-                        now,
-                        stop,
-                    )
-                    .await
-                    .map(|_| ())
-                    .map_err(|e| e.to_string()),
-                    Emulator::Encoders => encoder_emulator::run_with_clock(
-                        config,
-                        control.port(name("encoders")),
-                        plant_link.port(name("encoders")),
-                        now,
-                        stop,
-                    )
-                    .await
-                    .map(|_| ())
-                    .map_err(|e| e.to_string()),
-                }
+                emulator(who, config, (&control, &plant_link), &name, stop).await
             })
         })
         .collect();
@@ -293,6 +272,36 @@ pub async fn run_async(
         bus_load,
         elapsed,
     })
+}
+
+/// An emulator process on ports called `name` of the two buses, until `stop`. It reads the
+/// control bus's own clock: exact receive-time bookkeeping.
+fn emulator(
+    who: Emulator,
+    config: rig::Config,
+    (control, plant_link): (&SimBus, &SimBus),
+    name: &str,
+    stop: impl Future<Output = ()> + Send + 'static,
+) -> impl Future<Output = Result<(), String>> + Send + 'static {
+    let (control_port, plant_port) = (control.port(name), plant_link.port(name));
+    let clock = control.clone();
+    let now = move || clock.now();
+    async move {
+        match who {
+            Emulator::Drive => {
+                drive_emulator::run_with_clock(config, control_port, plant_port, now, stop)
+                    .await
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            }
+            Emulator::Encoders => {
+                encoder_emulator::run_with_clock(config, control_port, plant_port, now, stop)
+                    .await
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            }
+        }
+    }
 }
 
 /// Wait (1 s at most) for an emulator task to end after the stop signal.

@@ -613,10 +613,7 @@ impl DriveNode {
     // --- events of the slave core ----------------------------------------------------------
 
     fn handle_events<F: Frame>(&mut self, events: Events, out: &mut Output<F>) {
-        // The process values, once per run of TPDOs due together (nothing changes in between).
-        let mut fresh = false;
         for event in events {
-            fresh &= matches!(event, Event::TpdoDue(_));
             match event {
                 Event::StateChanged { from, to } => {
                     if from == NmtState::Operational && to != NmtState::Operational {
@@ -658,10 +655,7 @@ impl DriveNode {
                     }
                 }
                 Event::TpdoDue(n) => {
-                    if !fresh {
-                        self.refresh_process_values();
-                        fresh = true;
-                    }
+                    self.refresh_process_values();
                     match self.slave.tpdo_frame(n) {
                         Ok(frame) => out.frames.push(frame),
                         Err(_) => self.counters.tpdo_failures += 1,

@@ -301,7 +301,7 @@ impl fmt::Debug for Frame {
 pub struct Timestamp(u64);
 
 /// Nanoseconds of a duration, saturating at `u64::MAX`.
-fn nanos(duration: Duration) -> u64 {
+pub(crate) fn nanos(duration: Duration) -> u64 {
     u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX)
 }
 

@@ -68,6 +68,7 @@ use rand_chacha::ChaCha8Rng;
 use tokio::task::AbortHandle;
 use tokio::time::{Instant, Sleep};
 
+use crate::frame::nanos;
 use crate::{Bus, Error, Filter, Frame, Received, Timestamp};
 
 /// Configuration of a simulated bus.
@@ -352,11 +353,6 @@ enum Event {
 /// Virtual time on a bus's own timeline: nanoseconds since the bus was created.
 type Nanos = u64;
 
-/// Nanoseconds of a duration, saturating (every duration the bus takes is cut to [`LONGEST`]).
-fn nanos(duration: Duration) -> Nanos {
-    Nanos::try_from(duration.as_nanos()).unwrap_or(Nanos::MAX)
-}
-
 #[derive(Debug, Clone, Copy)]
 struct Item {
     at: Nanos,
@@ -514,12 +510,8 @@ impl State {
         }
     }
 
-    fn bus_off_window(&self) -> Option<(Nanos, Nanos)> {
-        self.bus_off
-    }
-
     fn in_bus_off(&self, t: Nanos) -> bool {
-        self.bus_off_window()
+        self.bus_off
             .is_some_and(|(start, end)| start <= t && t < end)
     }
 
@@ -529,7 +521,7 @@ impl State {
     }
 
     fn notices_from(&self, now: Nanos) -> Vec<Item> {
-        match self.bus_off_window() {
+        match self.bus_off {
             Some((start, end)) if end > now => {
                 let mut notices = Vec::with_capacity(2);
                 if start >= now {
@@ -622,7 +614,7 @@ impl State {
         self.free_at = start + on_bus;
 
         // A bus-off that begins while the frame is on the wire destroys it.
-        if let Some((off_start, _)) = self.bus_off_window()
+        if let Some((off_start, _)) = self.bus_off
             && start < off_start
             && off_start < eof
         {

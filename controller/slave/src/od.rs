@@ -458,13 +458,7 @@ impl Dictionary {
     /// # Errors
     /// Unknown entry or [`OdError::DataType`].
     pub fn set(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
-        self.touch(addr);
-        let entry = self.entry_mut(addr)?;
-        if entry.info.data_type != value.data_type() {
-            return Err(OdError::DataType);
-        }
-        entry.value = value;
-        Ok(())
+        self.set_at(self.slot(addr), value)
     }
 
     /// The slot of `addr` (which may not exist yet: setting it then fails as [`Dictionary::set`]).
