@@ -1,7 +1,9 @@
 //! CANopen master and balancing loop for inverted pendulums.
 //!
-//! The library behind the `controller` binary: the CLI ([`cli`]), the master and control loop,
-//! and the in-process simulation that runs all three nodes on the simulated bus.
+//! The library behind the `controller` program's work on a real bus: boot and configuration of
+//! the nodes, the control loop (estimation, law, supervision) and its telemetry, and the
+//! subcommands that need no simulated rig ([`cli`]: design, run, probe, timing). It never links
+//! an emulator: the simulated rig (the `sim` crate) sits above it.
 
 pub mod cli;
 pub mod control;
@@ -9,8 +11,4 @@ pub mod master;
 pub mod node;
 pub mod plan;
 pub mod plot;
-pub mod sim;
-pub mod sim_plot;
-pub mod study;
-pub mod summary;
 pub mod telemetry;

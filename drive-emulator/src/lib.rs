@@ -1,8 +1,8 @@
 //! The CiA 402 drive emulator: a servo drive on the control bus and the plant it moves.
 //!
-//! This crate owns the physics of both lab systems ([`physics`]: document 000's cart pendulum
-//! on a velocity servo, document 001's rotary pendulum on a DC motor) and, around it, a CANopen
-//! drive node that a controller commands exactly as it would command real hardware. The drive
+//! A CANopen drive node around the physics of both lab systems (the `plant` crate: document
+//! 000's cart pendulum on a velocity servo, document 001's rotary pendulum on a DC motor), which
+//! a controller commands exactly as it would command real hardware. The drive
 //! also publishes the true plant state on the emulation-only plant link so that the encoder
 //! emulator and recordings see ground truth.
 //!
@@ -12,7 +12,6 @@
 
 pub mod node;
 pub mod od;
-pub mod physics;
 pub mod run;
 
 pub use node::{Counters, DriveNode, Output};

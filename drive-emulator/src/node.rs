@@ -41,7 +41,7 @@ use slave::od::Value;
 use slave::{Disposition, Event, Events, Slave};
 
 use crate::od::{DriveDictionary, DriveSetup, to_units_i32};
-use crate::physics::{Plant, Simulator, StepReport};
+use plant::{Plant, Simulator, StepReport};
 
 /// What one call produced.
 #[derive(Debug, Clone, PartialEq)]

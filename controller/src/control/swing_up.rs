@@ -53,7 +53,7 @@
 use core::f64::consts::PI;
 use core::fmt;
 
-use drive_emulator::physics::RotaryParams;
+use plant::RotaryParams;
 
 /// The sample period the constructors assume, in s (the catalogue's SYNC period).
 pub const DEFAULT_SAMPLE_PERIOD_S: f64 = 0.01;
@@ -664,7 +664,7 @@ impl SwingUp {
 #[cfg(test)]
 mod test {
     use super::*;
-    use drive_emulator::physics::{CartParams, CartPlant, State};
+    use plant::{CartParams, CartPlant, State};
 
     fn cart() -> SwingUp {
         SwingUp::cart(&rig::CartPlant::default())

@@ -5,12 +5,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use super::{Failure, load_config};
-use crate::plot::{Panel, Series, Style};
 use crate::study::{
     self, Boundary, DelayRow, EstimatorOptions, EstimatorRow, RoaOptions, RoaRow, StudyError,
     StudyPlant,
 };
+use controller::cli::{Failure, load_config};
+use controller::plot::{Panel, Series, Style};
 
 /// Arguments of `controller study`.
 #[derive(Debug, Clone, clap::Args)]
@@ -129,7 +129,7 @@ fn failure(e: StudyError) -> Failure {
 
 fn check_plot_path(path: Option<&Path>) -> Result<(), Failure> {
     if let Some(p) = path {
-        crate::plot::ImageFormat::from_path(p)
+        controller::plot::ImageFormat::from_path(p)
             .map_err(|e| Failure::usage(anyhow::anyhow!("--plot {e}")))?;
     }
     Ok(())
@@ -140,7 +140,8 @@ fn write_plot(path: &Path, size: (u32, u32), panels: &[Panel]) -> Result<(), Fai
         std::fs::create_dir_all(dir)
             .map_err(|e| Failure::runtime(anyhow::anyhow!("--plot {}: {e}", path.display())))?;
     }
-    crate::plot::render(path, size, panels).map_err(|e| Failure::runtime(anyhow::anyhow!("{e}")))
+    controller::plot::render(path, size, panels)
+        .map_err(|e| Failure::runtime(anyhow::anyhow!("{e}")))
 }
 
 /// Run `controller study`.

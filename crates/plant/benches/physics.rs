@@ -1,7 +1,7 @@
-//! Physics steps per second: one RK4 step of each plant (`cargo bench -p drive-emulator`).
+//! Physics steps per second: one RK4 step of each plant (`cargo bench -p plant`).
 
 use criterion::{Criterion, Throughput, black_box, criterion_group, criterion_main};
-use drive_emulator::physics::{CartParams, CartPlant, RotaryParams, RotaryPlant};
+use plant::{CartParams, CartPlant, RotaryParams, RotaryPlant};
 
 const STEPS: u64 = 1000;
 

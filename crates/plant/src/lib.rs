@@ -1,4 +1,5 @@
-//! The plants, as pure numerics: fixed-step RK4 in SI units, time and inputs as arguments.
+//! The plants of both lab systems as pure numerics: fixed-step RK4 in SI units, time and
+//! inputs as arguments.
 //!
 //! Two mechanisms stand behind the drive:
 //! - [`cart`]: document 000's pendulum on a cart moved by a velocity servo (first-order lag);

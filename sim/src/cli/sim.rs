@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use bus::candump::CandumpWriter;
 
-use super::{Failure, load_config};
-use crate::sim::{self, SimOptions};
+use crate::{self as sim, SimOptions};
+use controller::cli::{Failure, load_config};
 
 /// Arguments of `controller sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -209,7 +209,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             Ok(path)
         };
     let telemetry = write("telemetry.csv", &|w| {
-        crate::telemetry::write_csv(w, &outcome.plan.state_names, &outcome.rows)
+        controller::telemetry::write_csv(w, &outcome.plan.state_names, &outcome.rows)
     })?;
     let candump_path = args
         .candump
@@ -232,7 +232,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     if !args.no_plots {
         for ext in ["png", "svg"] {
             let path = args.out.join(format!("response.{ext}"));
-            crate::sim_plot::response(&path, &config, &outcome)
+            crate::plot::response(&path, &config, &outcome)
                 .map_err(|e| Failure::runtime(anyhow::anyhow!("{}: {e}", path.display())))?;
             plots.push(path);
         }

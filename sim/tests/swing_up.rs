@@ -8,9 +8,7 @@
 //! Run with `--nocapture` to see the figures (time to balance, peak travel, peak command).
 
 use controller::control::swing_up::{Mode, SwingUp, wrap_angle};
-use drive_emulator::physics::{
-    CartParams, CartPlant, PendulumModel, Plant, RotaryParams, RotaryPlant, Simulator,
-};
+use plant::{CartParams, CartPlant, PendulumModel, Plant, RotaryParams, RotaryPlant, Simulator};
 use std::f64::consts::PI;
 
 /// Document 000's DLQR gain (Ts = 10 ms, Q = diag(1, 0, 1, 0), R = 1), u = −k·x.

@@ -2,7 +2,7 @@
 //! second, for the default scenario (document 000: 10 s, +0.1 m step at 3 s) with the bus model
 //! on.
 //!
-//! `cargo bench -p controller --bench sim_speed [-- RUNS [DURATION_S]]` (defaults: 5 runs of the
+//! `cargo bench -p sim --bench sim_speed [-- RUNS [DURATION_S]]` (defaults: 5 runs of the
 //! default 10 s). CPU time is the thread's own (`CLOCK_THREAD_CPUTIME_ID`): `controller sim`
 //! runs every node on one current-thread runtime in the calling thread, so on a shared, loaded
 //! machine the CPU figure is the stable one and the wall-clock figure the one a user sees.
@@ -10,7 +10,7 @@
 use std::time::{Duration, Instant};
 
 use controller::control::supervisor::StopCause;
-use controller::sim::{SimOptions, run};
+use sim::{SimOptions, run};
 
 /// CPU time this thread has used so far.
 fn thread_cpu_time() -> Duration {

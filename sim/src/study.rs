@@ -2,7 +2,7 @@
 //! delay-aware gain against the naive one, and the region of attraction of the balancing
 //! controller.
 //!
-//! Every closed-loop figure comes from `controller sim` runs ([`crate::sim::run`]: virtual time,
+//! Every closed-loop figure comes from `controller sim` runs ([`crate::run`]: virtual time,
 //! simulated bus, the real emulators) and is read from the plant's ground truth, never from the
 //! controller's own estimate. The gain margins are pure numerics on the `design` crate's discrete
 //! model: the eigenvalues of the delay-augmented closed loop, cross-checked against the discrete
@@ -13,10 +13,10 @@ use std::time::Duration;
 use design::{Complex, DMatrix, DVector};
 use serde::Serialize;
 
-use crate::control::supervisor::StopCause;
-use crate::plan::Plan;
-use crate::sim::{self, SimError, SimOptions, SimOutcome};
-use crate::telemetry::Phase;
+use crate::{self as sim, SimError, SimOptions, SimOutcome};
+use controller::control::supervisor::StopCause;
+use controller::plan::Plan;
+use controller::telemetry::Phase;
 
 /// Why a study could not run.
 #[derive(Debug, thiserror::Error)]
@@ -150,7 +150,7 @@ pub fn true_points(outcome: &SimOutcome) -> Vec<TruePoint> {
             let (position, angle) = match truth {
                 Some((_, s)) => (
                     s.position[0],
-                    crate::control::swing_up::wrap_angle(s.position[1]),
+                    controller::control::swing_up::wrap_angle(s.position[1]),
                 ),
                 None => (
                     r.estimate[plan.position_index],
@@ -616,7 +616,7 @@ pub fn delay(base: &rig::Config) -> Result<Vec<DelayRow>, StudyError> {
     };
     let pv = rig::DriveMode::ProfileVelocity;
     let csv = rig::DriveMode::CyclicSynchronousVelocity;
-    let naive_plan = crate::plan::plan(&with_mode(pv, Vec::new())?).map_err(SimError::from)?;
+    let naive_plan = controller::plan::plan(&with_mode(pv, Vec::new())?).map_err(SimError::from)?;
     let naive: Vec<f64> = naive_plan.gains.state.iter().copied().collect();
     let discrete = design::discretize(&naive_plan.plant, naive_plan.sample_period_s)?;
     let cases = [
@@ -638,7 +638,7 @@ pub fn delay(base: &rig::Config) -> Result<Vec<DelayRow>, StudyError> {
     ];
     let mut rows = Vec::new();
     for (name, mode, config) in cases {
-        let plan: Plan = crate::plan::plan(&config).map_err(SimError::from)?;
+        let plan: Plan = controller::plan::plan(&config).map_err(SimError::from)?;
         let margin = margins(
             &discrete.f,
             &discrete.g,

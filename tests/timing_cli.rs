@@ -7,7 +7,7 @@ use std::process::{Command, Output, Stdio};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("timing/tests/fixtures")
+        .join("crates/timing/tests/fixtures")
         .join(name)
 }
 

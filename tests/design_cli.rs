@@ -245,7 +245,7 @@ fn sweep_prints_the_sensitivity_table_of_001() {
 
 #[test]
 fn parameters_and_delay_change_the_design() {
-    // Golden values from SciPy (see controller/design/tests/golden.rs).
+    // Golden values from SciPy (see crates/design/tests/golden.rs).
     let v = json(&[
         "--plant",
         "cart",

@@ -464,7 +464,7 @@ impl RotaryPlant {
 #[cfg(test)]
 mod test {
     use super::*;
-    use crate::physics::numerical_jacobian;
+    use crate::numerical_jacobian;
 
     /// Residual of an entry in units of its last printed digit.
     fn ulps(fitted: f64, printed: f64, digit: f64) -> f64 {

@@ -5,12 +5,12 @@
 
 use std::process::{Command, Output};
 
-use controller::sim::{self, SimOptions};
-use controller::study::{
+use design::{DMatrix, DVector};
+use sim::study::{
     self, EstimatorOptions, RoaOptions, StudyPlant, Trial, TruePoint, bisect, closed_loop, margins,
     rms_du, true_points,
 };
-use design::{DMatrix, DVector};
+use sim::{self, SimOptions};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol

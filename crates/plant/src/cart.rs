@@ -226,7 +226,7 @@ impl CartPlant {
 #[cfg(test)]
 mod test {
     use super::*;
-    use crate::physics::numerical_jacobian;
+    use crate::numerical_jacobian;
 
     /// Document 000's A and B with l = 0.225, T = 0.01, K = 1, g = 9.81 (SEEDS.md).
     fn document_matrices() -> ([[f64; 4]; 4], [f64; 4]) {

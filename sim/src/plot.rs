@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
-use crate::plot::{Panel, PlotError, Series, Style, render};
-use crate::sim::SimOutcome;
-use crate::telemetry::Phase;
+use crate::SimOutcome;
+use controller::plot::{Panel, PlotError, Series, Style, render};
+use controller::telemetry::Phase;
 
 /// Draw the response of `outcome` into `path` (`.png` or `.svg`).
 ///
@@ -19,7 +19,7 @@ pub fn response(path: &Path, config: &rig::Config, outcome: &SimOutcome) -> Resu
         .collect();
     let rotary = config.plant.kind == rig::PlantKind::Rotary;
     let (p, a) = (outcome.plan.position_index, outcome.plan.angle_index);
-    let series = |label: &str, f: &dyn Fn(&crate::telemetry::Row) -> f64| Series {
+    let series = |label: &str, f: &dyn Fn(&controller::telemetry::Row) -> f64| Series {
         label: label.to_string(),
         points: rows.iter().map(|r| (r.time_s, f(r))).collect(),
         style: Style::Line,

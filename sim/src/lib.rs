@@ -1,9 +1,19 @@
-//! `controller sim`: the controller, the drive emulator and the encoder emulator as tasks in one
-//! process, on two simulated buses (control bus + plant link), in virtual time by default.
+//! The whole pendulum rig in one process: the controller, the drive emulator and the encoder
+//! emulator on the simulated CAN bus, in tokio's paused (virtual) clock, and the studies built
+//! on batches of such runs.
 //!
-//! The same node code runs here as on SocketCAN; only the transport differs. Under tokio's
+//! This crate sits above the controller and the emulators: it is the only library that links
+//! them together, so neither depends on the other.
+//!
+//! [`run`] is `controller sim`: the three programs' nodes as tasks in one process, on two
+//! simulated buses (control bus + plant link), in virtual time by default. The same node code runs here as on SocketCAN; only the transport differs. Under tokio's
 //! paused clock a run is deterministic: the same configuration and seed give the same frames
 //! and the same telemetry, bit for bit.
+
+pub mod cli;
+pub mod plot;
+pub mod study;
+pub mod summary;
 
 use std::time::Duration;
 
@@ -13,12 +23,12 @@ use protocol::plant_link::PlantState;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::control::supervisor::StopCause;
-use crate::master::{MasterError, RxCounters};
-use crate::node::{self, RunOptions};
-use crate::plan::{Plan, PlanError};
 use crate::summary::{Sample, Summary, summarize};
-use crate::telemetry::{Phase, Recorder, Row};
+use controller::control::supervisor::StopCause;
+use controller::master::{MasterError, RxCounters};
+use controller::node::{self, RunOptions};
+use controller::plan::{Plan, PlanError};
+use controller::telemetry::{Phase, Recorder, Row};
 
 /// Options of a simulated run beyond the configuration.
 #[derive(Debug, Clone, Default)]
@@ -92,7 +102,7 @@ pub enum SimError {
 /// # Errors
 /// A configuration the design rejects, or a boot failure of the simulated rig.
 pub fn run(config: &rig::Config, options: &SimOptions) -> Result<SimOutcome, SimError> {
-    let plan = crate::plan::plan(config)?;
+    let plan = controller::plan::plan(config)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_time()
         .start_paused(!options.realtime)
@@ -339,7 +349,7 @@ fn summarize_truth(
                     match i.checked_sub(1).and_then(|i| truth.get(i)) {
                         Some((_, s)) => (
                             s.position[0],
-                            crate::control::swing_up::wrap_angle(s.position[1]),
+                            controller::control::swing_up::wrap_angle(s.position[1]),
                         ),
                         None => (
                             r.estimate[plan.position_index],

@@ -6,9 +6,9 @@
 use std::time::Duration;
 
 use controller::control::supervisor::StopCause;
-use controller::sim::{self, Emulator, SimOptions, SimOutcome};
 use controller::telemetry::Phase;
 use protocol::catalogue::Message;
+use sim::{self, Emulator, SimOptions, SimOutcome};
 
 /// Document 000's rig with the given changes, validated like a file would be.
 fn config(change: impl FnOnce(&mut rig::Config)) -> rig::Config {
