@@ -137,6 +137,27 @@ pub enum EdsError {
     NoObjects,
 }
 
+impl EdsError {
+    /// The 1-based line the error is on (`None` for I/O errors and a file without objects).
+    pub fn line(&self) -> Option<usize> {
+        match self {
+            EdsError::Io { .. } | EdsError::NoObjects => None,
+            EdsError::ControlCharacter { line, .. }
+            | EdsError::UnclosedSection { line, .. }
+            | EdsError::TextAfterSection { line, .. }
+            | EdsError::EmptySectionName { line }
+            | EdsError::NotKeyValue { line, .. }
+            | EdsError::EmptyKey { line, .. }
+            | EdsError::KeyOutsideSection { line, .. }
+            | EdsError::InvalidValue { line, .. }
+            | EdsError::MissingKey { line, .. }
+            | EdsError::OrphanSubObject { line, .. }
+            | EdsError::SubObjectOfVariable { line, .. }
+            | EdsError::MissingSubZero { line, .. } => Some(*line),
+        }
+    }
+}
+
 /// Something a real file does that the reader tolerated; `line` is 1-based (0: the whole file).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Warning {

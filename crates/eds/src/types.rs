@@ -461,7 +461,7 @@ pub fn parse_integer_expression(text: &str) -> Result<Value, String> {
                 return Err("$NODEID more than once".to_string());
             }
         } else if term.starts_with('$') {
-            return Err(format!("unknown variable {term}: expected $NODEID"));
+            return Err(format!("unknown variable {term} (only $NODEID is defined)"));
         } else {
             let n = parse_number(term)?;
             total = n
