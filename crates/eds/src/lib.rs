@@ -543,7 +543,7 @@ fn object_list(
         return Ok(Vec::new());
     };
     let r = Reader { section };
-    let count: Option<u16> = r.unsigned("SupportedObjects", "a count 0..=65535")?;
+    let count: Option<u16> = r.unsigned("SupportedObjects", "a 16-bit count")?;
     let mut listed = BTreeMap::new();
     for key in section.keys() {
         if key.name.eq_ignore_ascii_case("SupportedObjects") {
@@ -628,11 +628,11 @@ fn device_info(sections: &Sections) -> Result<DeviceInfo, EdsError> {
         baud_rates_kbit_s,
         simple_boot_up_master: r.flag("SimpleBootUpMaster")?,
         simple_boot_up_slave: r.flag("SimpleBootUpSlave")?,
-        granularity_bits: r.unsigned("Granularity", "0..=64 bits")?,
+        granularity_bits: r.unsigned("Granularity", "an 8-bit bit count")?,
         dynamic_channels_supported: r.unsigned("DynamicChannelsSupported", "0..=255")?,
         group_messaging: r.flag("GroupMessaging")?,
-        nr_of_rxpdo: r.unsigned("NrOfRXPDO", "a count 0..=512")?,
-        nr_of_txpdo: r.unsigned("NrOfTXPDO", "a count 0..=512")?,
+        nr_of_rxpdo: r.unsigned("NrOfRXPDO", "a 16-bit count")?,
+        nr_of_txpdo: r.unsigned("NrOfTXPDO", "a 16-bit count")?,
         lss_supported: r.flag("LSS_Supported")?,
         compact_pdo: r.unsigned("CompactPDO", "0..=255")?,
     })
@@ -647,7 +647,7 @@ fn commissioning(sections: &Sections) -> Result<Option<Commissioning>, EdsError>
     };
     let r = Reader { section };
     Ok(Some(Commissioning {
-        node_id: r.unsigned("NodeID", "a node ID 1..=127")?,
+        node_id: r.unsigned("NodeID", "an 8-bit node ID")?,
         node_name: r.text("NodeName"),
         baudrate_kbit_s: r.unsigned("Baudrate", "a bit rate in kbit/s")?,
         net_number: r.unsigned("NetNumber", "a 32-bit network number")?,
@@ -782,8 +782,8 @@ fn build(text: &str, mut warnings: Vec<Warning>) -> Result<Eds, EdsError> {
             index,
             name,
             object_type,
-            sub_number: r.unsigned("SubNumber", "a count 0..=255")?,
-            compact_sub_obj: r.unsigned("CompactSubObj", "a count 0..=254")?,
+            sub_number: r.unsigned("SubNumber", "an 8-bit count")?,
+            compact_sub_obj: r.unsigned("CompactSubObj", "an 8-bit count")?,
             obj_flags: r.unsigned("ObjFlags", "a 32-bit flag set")?,
             upload_file: r.text("UploadFile"),
             download_file: r.text("DownloadFile"),

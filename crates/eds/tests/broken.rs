@@ -43,7 +43,7 @@ fn bad_values_name_line_key_and_expectation() {
     );
     assert_eq!(
         error(&format!("{VAR}[DeviceComissioning]\nNodeID=300\n")),
-        "line 6: [DeviceComissioning] NodeID=300: 300 is out of range: expected a node ID 1..=127"
+        "line 6: [DeviceComissioning] NodeID=300: 300 is out of range: expected an 8-bit node ID"
     );
     assert_eq!(
         error(&format!(
