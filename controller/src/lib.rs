@@ -6,6 +6,7 @@
 //! an emulator: the simulated rig (the `sim` crate) sits above it.
 
 pub mod cli;
+pub mod commission;
 pub mod control;
 pub mod master;
 pub mod node;
