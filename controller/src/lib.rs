@@ -9,6 +9,7 @@ pub mod cli;
 pub mod commission;
 pub mod control;
 pub mod description;
+pub mod identify;
 pub mod master;
 pub mod node;
 pub mod plan;
