@@ -1,4 +1,10 @@
 //! Identification of the rig over the bus the loop will use: what `controller identify`
-//! measures and how it fits it.
+//! commands cycle by cycle ([`experiment`]), how it fits the record ([`fit`]) and what follows
+//! for the configuration ([`analysis`]). All of it pure.
 
+pub mod analysis;
+pub mod experiment;
 pub mod fit;
+
+#[cfg(test)]
+mod test;
