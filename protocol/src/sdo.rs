@@ -1,12 +1,26 @@
-//! SDO (COB-ID 0x600 + node requests, 0x580 + node responses): expedited transfer and abort.
+//! SDO (COB-ID 0x600 + node requests, 0x580 + node responses): the expedited and segmented
+//! protocols, abort codes, and (with `std`) a client transfer state machine ([`client`]).
 //!
 //! Wire format (CiA 301 §7.2.4.3): always 8 bytes. Byte 0 is the command specifier (client
-//! `ccs` or server `scs` in bits 7..5, then `n`, `e`, `s` for initiate transfers), bytes 1..3
-//! the multiplexer (index u16 LE, sub-index u8), bytes 4..8 data or the abort code (u32 LE).
+//! `ccs` or server `scs` in bits 7..5). Initiate commands then carry `n`, `e`, `s` in bits
+//! 3..0 and the multiplexer in bytes 1..3 (index u16 LE, sub-index u8), with the data, the
+//! size or the abort code (u32 LE) in bytes 4..8. Segment commands carry the toggle bit `t`
+//! (bit 4), `n` (bits 3..1) and `c` (bit 0, last segment) and up to 7 data bytes in 1..8.
 //!
-//! Only expedited transfers (at most 4 data bytes) are implemented. Segmented and block
-//! transfers parse to `Unsupported`, which a server answers with
-//! [`AbortCode::UNKNOWN_COMMAND`] (see [`SdoRequest::unsupported_abort`]).
+//! | ccs | client command | scs | server command |
+//! |---|---|---|---|
+//! | 1 | initiate download (expedited or segmented) | 3 | initiate download response |
+//! | 0 | download segment | 1 | download segment response |
+//! | 2 | initiate upload | 2 | initiate upload response (expedited or segmented) |
+//! | 3 | upload segment request | 0 | upload segment response |
+//! | 4 | abort | 4 | abort |
+//! | 5, 6, 7 | block transfers, invalid | 5, 6, 7 | block transfers, invalid |
+//!
+//! [`ClientCommand`] and [`ServerCommand`] represent every command of the two protocols;
+//! [`SdoRequest`] and [`SdoResponse`] are their expedited subsets, where the segmented forms
+//! parse to `Unsupported`. Block transfers are not implemented: they parse to `Unsupported`,
+//! which a server answers with [`AbortCode::UNKNOWN_COMMAND`] (see
+//! [`SdoRequest::unsupported_abort`]).
 
 use core::fmt;
 
@@ -17,12 +31,16 @@ use crate::frame;
 use crate::id::{CobId, FunctionCode, NodeId};
 use crate::od::{Index, ObjectAddr};
 
+#[cfg(feature = "std")]
+pub mod client;
+
 mod field {
     use core::ops::Range;
     pub const COMMAND: usize = 0;
     pub const INDEX: Range<usize> = 1..3;
     pub const SUB: usize = 3;
     pub const DATA: Range<usize> = 4..8;
+    pub const SEGMENT: Range<usize> = 1..8;
 }
 
 /// Payload length of every SDO frame.
@@ -435,6 +453,28 @@ impl<T: AsRef<[u8]>> Packet<T> {
         out.copy_from_slice(&self.buffer.as_ref()[field::DATA]);
         out
     }
+
+    /// Return the toggle bit `t` of a segment command (bit 4).
+    pub fn toggle(&self) -> bool {
+        self.command() & 0x10 != 0
+    }
+
+    /// Return the number of bytes of a segment that carry no data, `n` (bits 3..1).
+    pub fn segment_unused(&self) -> u8 {
+        (self.command() >> 1) & 0x07
+    }
+
+    /// Return the no-more-segments bit `c` of a segment (bit 0).
+    pub fn last(&self) -> bool {
+        self.command() & 0x01 != 0
+    }
+
+    /// Return the seven bytes of a segment (bytes 1..8).
+    pub fn segment(&self) -> [u8; 7] {
+        let mut out = [0; 7];
+        out.copy_from_slice(&self.buffer.as_ref()[field::SEGMENT]);
+        out
+    }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
@@ -453,6 +493,11 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
     /// Set the four data bytes.
     pub fn set_data(&mut self, data: [u8; 4]) {
         self.buffer.as_mut()[field::DATA].copy_from_slice(&data);
+    }
+
+    /// Set the seven bytes of a segment.
+    pub fn set_segment(&mut self, data: [u8; 7]) {
+        self.buffer.as_mut()[field::SEGMENT].copy_from_slice(&data);
     }
 }
 
@@ -480,7 +525,8 @@ fn expedited_command(spec: u8, data: &SdoData) -> u8 {
     }
 }
 
-/// A request from an SDO client to a server (COB-ID 0x600 + server node).
+/// A request from an SDO client to a server (COB-ID 0x600 + server node): the expedited
+/// subset of [`ClientCommand`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SdoRequest {
     /// Initiate upload: read an object.
@@ -502,8 +548,8 @@ pub enum SdoRequest {
         /// Why.
         code: AbortCode,
     },
-    /// A command this crate does not implement (segmented, block or invalid). A server answers
-    /// with [`SdoRequest::unsupported_abort`].
+    /// A command outside the expedited subset (segmented, block or invalid). A server that
+    /// serves only expedited requests answers with [`SdoRequest::unsupported_abort`].
     Unsupported {
         /// The client command specifier, bits 7..5 of byte 0.
         ccs: u8,
@@ -516,38 +562,18 @@ impl SdoRequest {
     /// Parse a checked packet.
     ///
     /// # Errors
-    /// [`Error::ReservedBits`] if reserved bits of the command byte are set for an initiate
-    /// upload or an abort.
+    /// As [`ClientCommand::parse`]; the segmented commands parse to
+    /// [`SdoRequest::Unsupported`].
     pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<SdoRequest, Error> {
-        let addr = packet.addr();
-        let command = packet.command();
-        match packet.specifier() {
-            ccs::INITIATE_UPLOAD => {
-                if command & 0x1F != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoRequest::Upload { addr })
-            }
-            ccs::INITIATE_DOWNLOAD if packet.expedited() => {
-                if command & 0x10 != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoRequest::Download {
-                    addr,
-                    data: expedited_data(packet),
-                })
-            }
-            ccs::ABORT => {
-                if command & 0x1F != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoRequest::Abort {
-                    addr,
-                    code: AbortCode(u32::from_le_bytes(packet.data())),
-                })
-            }
-            ccs => Ok(SdoRequest::Unsupported { ccs, addr }),
-        }
+        Ok(match ClientCommand::parse(packet)? {
+            ClientCommand::InitiateUpload { addr } => SdoRequest::Upload { addr },
+            ClientCommand::ExpeditedDownload { addr, data } => SdoRequest::Download { addr, data },
+            ClientCommand::Abort { addr, code } => SdoRequest::Abort { addr, code },
+            _ => SdoRequest::Unsupported {
+                ccs: packet.specifier(),
+                addr: packet.addr(),
+            },
+        })
     }
 
     /// Return the payload length.
@@ -633,7 +659,8 @@ impl SdoRequest {
     }
 }
 
-/// A response from an SDO server to its client (COB-ID 0x580 + server node).
+/// A response from an SDO server to its client (COB-ID 0x580 + server node): the expedited
+/// subset of [`ServerCommand`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SdoResponse {
     /// Initiate upload response, expedited: the value read.
@@ -655,7 +682,7 @@ pub enum SdoResponse {
         /// Why.
         code: AbortCode,
     },
-    /// A response this crate does not implement (segmented or block transfer, or invalid).
+    /// A response outside the expedited subset (segmented or block transfer, or invalid).
     Unsupported {
         /// The server command specifier, bits 7..5 of byte 0.
         scs: u8,
@@ -668,38 +695,18 @@ impl SdoResponse {
     /// Parse a checked packet.
     ///
     /// # Errors
-    /// [`Error::ReservedBits`] if reserved bits of the command byte are set for a download
-    /// acknowledgement or an abort.
+    /// As [`ServerCommand::parse`]; the segmented commands parse to
+    /// [`SdoResponse::Unsupported`].
     pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<SdoResponse, Error> {
-        let addr = packet.addr();
-        let command = packet.command();
-        match packet.specifier() {
-            scs::INITIATE_UPLOAD if packet.expedited() => {
-                if command & 0x10 != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoResponse::Upload {
-                    addr,
-                    data: expedited_data(packet),
-                })
-            }
-            scs::INITIATE_DOWNLOAD => {
-                if command & 0x1F != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoResponse::DownloadAck { addr })
-            }
-            scs::ABORT => {
-                if command & 0x1F != 0 {
-                    return Err(Error::ReservedBits(command));
-                }
-                Ok(SdoResponse::Abort {
-                    addr,
-                    code: AbortCode(u32::from_le_bytes(packet.data())),
-                })
-            }
-            scs => Ok(SdoResponse::Unsupported { scs, addr }),
-        }
+        Ok(match ServerCommand::parse(packet)? {
+            ServerCommand::ExpeditedUpload { addr, data } => SdoResponse::Upload { addr, data },
+            ServerCommand::InitiateDownload { addr } => SdoResponse::DownloadAck { addr },
+            ServerCommand::Abort { addr, code } => SdoResponse::Abort { addr, code },
+            _ => SdoResponse::Unsupported {
+                scs: packet.specifier(),
+                addr: packet.addr(),
+            },
+        })
     }
 
     /// Return the payload length.
@@ -855,6 +862,490 @@ pub fn serve<D: ObjectDictionary + ?Sized>(
     }
 }
 
+/// The data of one segment: 0..=7 bytes.
+///
+/// Bytes beyond the length are always zero, so two values compare equal exactly when they
+/// carry the same data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct SegmentData {
+    bytes: [u8; 7],
+    len: u8,
+}
+
+impl SegmentData {
+    /// The most data bytes a segment carries.
+    pub const MAX: usize = 7;
+
+    /// Data of 0..=7 bytes; `None` for a longer slice.
+    pub fn from_slice(data: &[u8]) -> Option<SegmentData> {
+        if data.len() > SegmentData::MAX {
+            return None;
+        }
+        let mut bytes = [0; 7];
+        bytes[..data.len()].copy_from_slice(data);
+        Some(SegmentData {
+            bytes,
+            len: data.len() as u8,
+        })
+    }
+
+    /// Return the data bytes.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+
+    /// Return the number of data bytes.
+    pub const fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// True for a segment without data.
+    pub const fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Decode `n` and the seven segment bytes of a segment frame.
+    fn of_packet<T: AsRef<[u8]>>(packet: &Packet<T>) -> SegmentData {
+        let len = SegmentData::MAX - usize::from(packet.segment_unused());
+        let mut bytes = packet.segment();
+        bytes[len..].fill(0);
+        SegmentData {
+            bytes,
+            len: len as u8,
+        }
+    }
+
+    /// The command byte of a segment frame with specifier `spec`.
+    fn command(&self, spec: u8, toggle: bool, last: bool) -> u8 {
+        (spec << 5) | (u8::from(toggle) << 4) | ((7 - self.len) << 1) | u8::from(last)
+    }
+}
+
+/// Return the size field of a segmented initiate frame (`s` = 1), `None` without one.
+fn indicated_size<T: AsRef<[u8]>>(packet: &Packet<T>) -> Option<u32> {
+    packet
+        .size_indicated()
+        .then(|| u32::from_le_bytes(packet.data()))
+}
+
+/// Check that the bits of `mask` are clear in the command byte.
+fn reserved_clear<T: AsRef<[u8]>>(packet: &Packet<T>, mask: u8) -> Result<(), Error> {
+    let command = packet.command();
+    if command & mask == 0 {
+        Ok(())
+    } else {
+        Err(Error::ReservedBits(command))
+    }
+}
+
+/// Every command a client sends in the expedited and segmented protocols (CiA 301 §7.2.4.3).
+///
+/// The expedited subset is also [`SdoRequest`]; this type adds the segmented forms. Block
+/// transfers and invalid specifiers parse to [`ClientCommand::Unsupported`], which a server
+/// answers with [`AbortCode::UNKNOWN_COMMAND`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ClientCommand {
+    /// Initiate download, expedited (`e` = 1): the whole value of 1..=4 bytes.
+    ExpeditedDownload {
+        /// The object to write.
+        addr: ObjectAddr,
+        /// The value.
+        data: SdoData,
+    },
+    /// Initiate download, segmented (`e` = 0): the value follows in download segments.
+    InitiateDownload {
+        /// The object to write.
+        addr: ObjectAddr,
+        /// The number of bytes to come, if indicated (`s` = 1).
+        size: Option<u32>,
+    },
+    /// Download segment.
+    DownloadSegment {
+        /// The toggle bit: clear in the first segment, alternating after.
+        toggle: bool,
+        /// The segment's bytes.
+        data: SegmentData,
+        /// No more segments follow (`c` = 1).
+        last: bool,
+    },
+    /// Initiate upload: read an object.
+    InitiateUpload {
+        /// The object to read.
+        addr: ObjectAddr,
+    },
+    /// Upload segment request: send the next segment.
+    UploadSegment {
+        /// The toggle bit: clear in the first request, alternating after.
+        toggle: bool,
+    },
+    /// Abort the transfer on `addr`.
+    Abort {
+        /// The object of the aborted transfer.
+        addr: ObjectAddr,
+        /// Why.
+        code: AbortCode,
+    },
+    /// A block transfer command or an invalid specifier.
+    Unsupported {
+        /// The client command specifier, bits 7..5 of byte 0.
+        ccs: u8,
+        /// Bytes 1..3 read as a multiplexer.
+        addr: ObjectAddr,
+    },
+}
+
+impl ClientCommand {
+    /// Parse a checked packet.
+    ///
+    /// # Errors
+    /// [`Error::ReservedBits`] if reserved bits of the command byte are set.
+    pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<ClientCommand, Error> {
+        let addr = packet.addr();
+        Ok(match packet.specifier() {
+            ccs::INITIATE_DOWNLOAD => {
+                reserved_clear(packet, 0x10)?;
+                if packet.expedited() {
+                    ClientCommand::ExpeditedDownload {
+                        addr,
+                        data: expedited_data(packet),
+                    }
+                } else {
+                    ClientCommand::InitiateDownload {
+                        addr,
+                        size: indicated_size(packet),
+                    }
+                }
+            }
+            ccs::DOWNLOAD_SEGMENT => ClientCommand::DownloadSegment {
+                toggle: packet.toggle(),
+                data: SegmentData::of_packet(packet),
+                last: packet.last(),
+            },
+            ccs::INITIATE_UPLOAD => {
+                reserved_clear(packet, 0x1F)?;
+                ClientCommand::InitiateUpload { addr }
+            }
+            ccs::UPLOAD_SEGMENT => {
+                reserved_clear(packet, 0x0F)?;
+                ClientCommand::UploadSegment {
+                    toggle: packet.toggle(),
+                }
+            }
+            ccs::ABORT => {
+                reserved_clear(packet, 0x1F)?;
+                ClientCommand::Abort {
+                    addr,
+                    code: AbortCode(u32::from_le_bytes(packet.data())),
+                }
+            }
+            ccs => ClientCommand::Unsupported { ccs, addr },
+        })
+    }
+
+    /// Return the payload length.
+    pub const fn buffer_len(&self) -> usize {
+        LEN
+    }
+
+    /// Return the object the command names (segments name none).
+    pub const fn addr(&self) -> Option<ObjectAddr> {
+        match *self {
+            ClientCommand::ExpeditedDownload { addr, .. }
+            | ClientCommand::InitiateDownload { addr, .. }
+            | ClientCommand::InitiateUpload { addr }
+            | ClientCommand::Abort { addr, .. }
+            | ClientCommand::Unsupported { addr, .. } => Some(addr),
+            ClientCommand::DownloadSegment { .. } | ClientCommand::UploadSegment { .. } => None,
+        }
+    }
+
+    /// Write the command into a packet of [`LEN`] bytes (unused bytes are zero).
+    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
+        match *self {
+            ClientCommand::ExpeditedDownload { addr, data } => {
+                packet.set_command(expedited_command(ccs::INITIATE_DOWNLOAD, &data));
+                packet.set_addr(addr);
+                packet.set_data(data.raw());
+            }
+            ClientCommand::InitiateDownload { addr, size } => {
+                let s = u8::from(size.is_some());
+                packet.set_command((ccs::INITIATE_DOWNLOAD << 5) | s);
+                packet.set_addr(addr);
+                packet.set_data(size.unwrap_or(0).to_le_bytes());
+            }
+            ClientCommand::DownloadSegment { toggle, data, last } => {
+                packet.set_command(data.command(ccs::DOWNLOAD_SEGMENT, toggle, last));
+                packet.set_segment(data.bytes);
+            }
+            ClientCommand::InitiateUpload { addr } => {
+                packet.set_command(ccs::INITIATE_UPLOAD << 5);
+                packet.set_addr(addr);
+                packet.set_data([0; 4]);
+            }
+            ClientCommand::UploadSegment { toggle } => {
+                packet.set_command((ccs::UPLOAD_SEGMENT << 5) | (u8::from(toggle) << 4));
+                packet.set_segment([0; 7]);
+            }
+            ClientCommand::Abort { addr, code } => {
+                packet.set_command(ccs::ABORT << 5);
+                packet.set_addr(addr);
+                packet.set_data(code.0.to_le_bytes());
+            }
+            ClientCommand::Unsupported { ccs, addr } => {
+                packet.set_command((ccs & 0x07) << 5);
+                packet.set_addr(addr);
+                packet.set_data([0; 4]);
+            }
+        }
+    }
+
+    /// Return the payload.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut buf = [0; LEN];
+        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
+        buf
+    }
+
+    /// Parse a payload.
+    ///
+    /// # Errors
+    /// As [`Packet::new_checked`] and [`ClientCommand::parse`].
+    pub fn from_bytes(data: &[u8]) -> Result<ClientCommand, Error> {
+        ClientCommand::parse(&Packet::new_checked(data)?)
+    }
+
+    /// Decode a request frame (COB-ID 0x601..=0x67F) into the server node and the command.
+    ///
+    /// # Errors
+    /// [`Error::UnexpectedCobId`] and the errors of [`ClientCommand::from_bytes`].
+    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, ClientCommand), Error> {
+        let (cob, data) = frame::cob_and_data(frame)?;
+        match cob.function() {
+            (FunctionCode::SdoRx, Some(node)) => Ok((node, ClientCommand::from_bytes(data)?)),
+            _ => Err(Error::UnexpectedCobId(cob.raw())),
+        }
+    }
+
+    /// Build the request frame to `server`.
+    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
+        frame::classic(CobId::sdo_rx(server), &self.to_bytes())
+    }
+}
+
+impl From<SdoRequest> for ClientCommand {
+    fn from(request: SdoRequest) -> ClientCommand {
+        match request {
+            SdoRequest::Upload { addr } => ClientCommand::InitiateUpload { addr },
+            SdoRequest::Download { addr, data } => ClientCommand::ExpeditedDownload { addr, data },
+            SdoRequest::Abort { addr, code } => ClientCommand::Abort { addr, code },
+            SdoRequest::Unsupported { ccs, addr } => ClientCommand::Unsupported { ccs, addr },
+        }
+    }
+}
+
+/// Every command a server sends in the expedited and segmented protocols (CiA 301 §7.2.4.3).
+///
+/// The expedited subset is also [`SdoResponse`]; this type adds the segmented forms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ServerCommand {
+    /// Initiate upload response, expedited (`e` = 1): the whole value of 1..=4 bytes.
+    ExpeditedUpload {
+        /// The object read.
+        addr: ObjectAddr,
+        /// The value.
+        data: SdoData,
+    },
+    /// Initiate upload response, segmented (`e` = 0): the value follows in upload segments.
+    InitiateUpload {
+        /// The object read.
+        addr: ObjectAddr,
+        /// The number of bytes to come, if indicated (`s` = 1).
+        size: Option<u32>,
+    },
+    /// Initiate download response: the server takes the value (whole or in segments).
+    InitiateDownload {
+        /// The object written.
+        addr: ObjectAddr,
+    },
+    /// Download segment response: the segment with this toggle bit was taken.
+    DownloadSegment {
+        /// The toggle bit of the segment answered.
+        toggle: bool,
+    },
+    /// Upload segment response.
+    UploadSegment {
+        /// The toggle bit of the request answered.
+        toggle: bool,
+        /// The segment's bytes.
+        data: SegmentData,
+        /// No more segments follow (`c` = 1).
+        last: bool,
+    },
+    /// The server aborted the transfer.
+    Abort {
+        /// The object of the aborted transfer.
+        addr: ObjectAddr,
+        /// Why.
+        code: AbortCode,
+    },
+    /// A block transfer response or an invalid specifier.
+    Unsupported {
+        /// The server command specifier, bits 7..5 of byte 0.
+        scs: u8,
+        /// Bytes 1..3 read as a multiplexer.
+        addr: ObjectAddr,
+    },
+}
+
+impl ServerCommand {
+    /// Parse a checked packet.
+    ///
+    /// # Errors
+    /// [`Error::ReservedBits`] if reserved bits of the command byte are set.
+    pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<ServerCommand, Error> {
+        let addr = packet.addr();
+        Ok(match packet.specifier() {
+            scs::INITIATE_UPLOAD => {
+                reserved_clear(packet, 0x10)?;
+                if packet.expedited() {
+                    ServerCommand::ExpeditedUpload {
+                        addr,
+                        data: expedited_data(packet),
+                    }
+                } else {
+                    ServerCommand::InitiateUpload {
+                        addr,
+                        size: indicated_size(packet),
+                    }
+                }
+            }
+            scs::INITIATE_DOWNLOAD => {
+                reserved_clear(packet, 0x1F)?;
+                ServerCommand::InitiateDownload { addr }
+            }
+            scs::DOWNLOAD_SEGMENT => {
+                reserved_clear(packet, 0x0F)?;
+                ServerCommand::DownloadSegment {
+                    toggle: packet.toggle(),
+                }
+            }
+            scs::UPLOAD_SEGMENT => ServerCommand::UploadSegment {
+                toggle: packet.toggle(),
+                data: SegmentData::of_packet(packet),
+                last: packet.last(),
+            },
+            scs::ABORT => {
+                reserved_clear(packet, 0x1F)?;
+                ServerCommand::Abort {
+                    addr,
+                    code: AbortCode(u32::from_le_bytes(packet.data())),
+                }
+            }
+            scs => ServerCommand::Unsupported { scs, addr },
+        })
+    }
+
+    /// Return the payload length.
+    pub const fn buffer_len(&self) -> usize {
+        LEN
+    }
+
+    /// Return the object the command names (segments name none).
+    pub const fn addr(&self) -> Option<ObjectAddr> {
+        match *self {
+            ServerCommand::ExpeditedUpload { addr, .. }
+            | ServerCommand::InitiateUpload { addr, .. }
+            | ServerCommand::InitiateDownload { addr }
+            | ServerCommand::Abort { addr, .. }
+            | ServerCommand::Unsupported { addr, .. } => Some(addr),
+            ServerCommand::DownloadSegment { .. } | ServerCommand::UploadSegment { .. } => None,
+        }
+    }
+
+    /// Write the command into a packet of [`LEN`] bytes (unused bytes are zero).
+    pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
+        match *self {
+            ServerCommand::ExpeditedUpload { addr, data } => {
+                packet.set_command(expedited_command(scs::INITIATE_UPLOAD, &data));
+                packet.set_addr(addr);
+                packet.set_data(data.raw());
+            }
+            ServerCommand::InitiateUpload { addr, size } => {
+                let s = u8::from(size.is_some());
+                packet.set_command((scs::INITIATE_UPLOAD << 5) | s);
+                packet.set_addr(addr);
+                packet.set_data(size.unwrap_or(0).to_le_bytes());
+            }
+            ServerCommand::InitiateDownload { addr } => {
+                packet.set_command(scs::INITIATE_DOWNLOAD << 5);
+                packet.set_addr(addr);
+                packet.set_data([0; 4]);
+            }
+            ServerCommand::DownloadSegment { toggle } => {
+                packet.set_command((scs::DOWNLOAD_SEGMENT << 5) | (u8::from(toggle) << 4));
+                packet.set_segment([0; 7]);
+            }
+            ServerCommand::UploadSegment { toggle, data, last } => {
+                packet.set_command(data.command(scs::UPLOAD_SEGMENT, toggle, last));
+                packet.set_segment(data.bytes);
+            }
+            ServerCommand::Abort { addr, code } => {
+                packet.set_command(scs::ABORT << 5);
+                packet.set_addr(addr);
+                packet.set_data(code.0.to_le_bytes());
+            }
+            ServerCommand::Unsupported { scs, addr } => {
+                packet.set_command((scs & 0x07) << 5);
+                packet.set_addr(addr);
+                packet.set_data([0; 4]);
+            }
+        }
+    }
+
+    /// Return the payload.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut buf = [0; LEN];
+        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
+        buf
+    }
+
+    /// Parse a payload.
+    ///
+    /// # Errors
+    /// As [`Packet::new_checked`] and [`ServerCommand::parse`].
+    pub fn from_bytes(data: &[u8]) -> Result<ServerCommand, Error> {
+        ServerCommand::parse(&Packet::new_checked(data)?)
+    }
+
+    /// Decode a response frame (COB-ID 0x581..=0x5FF) into the server node and the command.
+    ///
+    /// # Errors
+    /// [`Error::UnexpectedCobId`] and the errors of [`ServerCommand::from_bytes`].
+    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, ServerCommand), Error> {
+        let (cob, data) = frame::cob_and_data(frame)?;
+        match cob.function() {
+            (FunctionCode::SdoTx, Some(node)) => Ok((node, ServerCommand::from_bytes(data)?)),
+            _ => Err(Error::UnexpectedCobId(cob.raw())),
+        }
+    }
+
+    /// Build the response frame of `server`.
+    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
+        frame::classic(CobId::sdo_tx(server), &self.to_bytes())
+    }
+}
+
+impl From<SdoResponse> for ServerCommand {
+    fn from(response: SdoResponse) -> ServerCommand {
+        match response {
+            SdoResponse::Upload { addr, data } => ServerCommand::ExpeditedUpload { addr, data },
+            SdoResponse::DownloadAck { addr } => ServerCommand::InitiateDownload { addr },
+            SdoResponse::Abort { addr, code } => ServerCommand::Abort { addr, code },
+            SdoResponse::Unsupported { scs, addr } => ServerCommand::Unsupported { scs, addr },
+        }
+    }
+}
+
 #[cfg(test)]
 mod test {
     use super::*;
@@ -882,6 +1373,121 @@ mod test {
     static SEGMENTED_DOWNLOAD: [u8; 8] = [0x21, 0x08, 0x10, 0x00, 0x0A, 0, 0, 0];
     /// Initiate block upload.
     static BLOCK_UPLOAD: [u8; 8] = [0xA0, 0x08, 0x10, 0x00, 0x7F, 0, 0, 0];
+
+    /// Initiate segmented download without size indication (e = 0, s = 0).
+    static SEGMENTED_DOWNLOAD_UNSIZED: [u8; 8] = [0x20, 0x08, 0x10, 0x00, 0, 0, 0, 0];
+    /// Download segment, toggle 0, seven bytes, more to come.
+    static DOWNLOAD_SEGMENT_FIRST: [u8; 8] = [0x00, b'p', b'e', b'n', b'd', b'u', b'l', b'u'];
+    /// Download segment, toggle 1, three bytes (n = 4), the last (c = 1).
+    static DOWNLOAD_SEGMENT_LAST: [u8; 8] = [0x19, b'm', b'-', b'c', 0, 0, 0, 0];
+    /// Download segment response, toggle 1.
+    static DOWNLOAD_SEGMENT_ACK: [u8; 8] = [0x30, 0, 0, 0, 0, 0, 0, 0];
+    /// Upload segment request, toggle 1.
+    static UPLOAD_SEGMENT_REQUEST: [u8; 8] = [0x70, 0, 0, 0, 0, 0, 0, 0];
+    /// Initiate upload response, segmented, 27 bytes indicated (0x1008:00).
+    static SEGMENTED_UPLOAD: [u8; 8] = [0x41, 0x08, 0x10, 0x00, 0x1B, 0, 0, 0];
+    /// Initiate upload response, segmented, no size indicated.
+    static SEGMENTED_UPLOAD_UNSIZED: [u8; 8] = [0x40, 0x08, 0x10, 0x00, 0, 0, 0, 0];
+    /// Upload segment response, toggle 1, six bytes (n = 1), the last.
+    static UPLOAD_SEGMENT_LAST: [u8; 8] = [0x13, b'u', b'l', b'a', b't', b'o', b'r', 0];
+    /// Upload segment response, toggle 0, seven bytes, more to come.
+    static UPLOAD_SEGMENT_FIRST: [u8; 8] = [0x00, b'p', b'e', b'n', b'd', b'u', b'l', b'u'];
+
+    const DEVICE_NAME: ObjectAddr = ObjectAddr::new(0x1008, 0);
+
+    fn segment(bytes: &[u8]) -> SegmentData {
+        SegmentData::from_slice(bytes).unwrap()
+    }
+
+    /// Every new fixture with its client or server command.
+    fn client_fixtures() -> [(&'static [u8; 8], ClientCommand); 6] {
+        [
+            (
+                &SEGMENTED_DOWNLOAD,
+                ClientCommand::InitiateDownload {
+                    addr: DEVICE_NAME,
+                    size: Some(10),
+                },
+            ),
+            (
+                &SEGMENTED_DOWNLOAD_UNSIZED,
+                ClientCommand::InitiateDownload {
+                    addr: DEVICE_NAME,
+                    size: None,
+                },
+            ),
+            (
+                &DOWNLOAD_SEGMENT_FIRST,
+                ClientCommand::DownloadSegment {
+                    toggle: false,
+                    data: segment(b"pendulu"),
+                    last: false,
+                },
+            ),
+            (
+                &DOWNLOAD_SEGMENT_LAST,
+                ClientCommand::DownloadSegment {
+                    toggle: true,
+                    data: segment(b"m-c"),
+                    last: true,
+                },
+            ),
+            (
+                &UPLOAD_SEGMENT_REQUEST,
+                ClientCommand::UploadSegment { toggle: true },
+            ),
+            (
+                &DOWNLOAD_CONTROLWORD,
+                ClientCommand::ExpeditedDownload {
+                    addr: CONTROLWORD,
+                    data: SdoData::u16(0x000F),
+                },
+            ),
+        ]
+    }
+
+    fn server_fixtures() -> [(&'static [u8; 8], ServerCommand); 6] {
+        [
+            (
+                &SEGMENTED_UPLOAD,
+                ServerCommand::InitiateUpload {
+                    addr: DEVICE_NAME,
+                    size: Some(27),
+                },
+            ),
+            (
+                &SEGMENTED_UPLOAD_UNSIZED,
+                ServerCommand::InitiateUpload {
+                    addr: DEVICE_NAME,
+                    size: None,
+                },
+            ),
+            (
+                &UPLOAD_SEGMENT_FIRST,
+                ServerCommand::UploadSegment {
+                    toggle: false,
+                    data: segment(b"pendulu"),
+                    last: false,
+                },
+            ),
+            (
+                &UPLOAD_SEGMENT_LAST,
+                ServerCommand::UploadSegment {
+                    toggle: true,
+                    data: segment(b"ulator"),
+                    last: true,
+                },
+            ),
+            (
+                &DOWNLOAD_SEGMENT_ACK,
+                ServerCommand::DownloadSegment { toggle: true },
+            ),
+            (
+                &DOWNLOAD_ACK,
+                ServerCommand::InitiateDownload { addr: CONTROLWORD },
+            ),
+        ]
+    }
 
     const STATUSWORD: ObjectAddr = od::STATUSWORD.var();
     const CONTROLWORD: ObjectAddr = od::CONTROLWORD.var();
@@ -1180,6 +1786,313 @@ mod test {
             "SDO abort 0x06020000: object does not exist"
         );
         assert_eq!(AbortCode(0x1234_5678).to_string(), "SDO abort 0x12345678");
+    }
+
+    #[test]
+    fn test_deconstruct_segments() {
+        let p = Packet::new_checked(&DOWNLOAD_SEGMENT_LAST[..]).unwrap();
+        assert_eq!(p.specifier(), ccs::DOWNLOAD_SEGMENT);
+        assert!(p.toggle());
+        assert_eq!(p.segment_unused(), 4);
+        assert!(p.last());
+        assert_eq!(p.segment(), [b'm', b'-', b'c', 0, 0, 0, 0]);
+        let p = Packet::new_checked(&SEGMENTED_UPLOAD[..]).unwrap();
+        assert_eq!(p.specifier(), scs::INITIATE_UPLOAD);
+        assert!(!p.expedited());
+        assert!(p.size_indicated());
+        assert_eq!(p.addr(), DEVICE_NAME);
+        assert_eq!(u32::from_le_bytes(p.data()), 27);
+        let p = Packet::new_checked(&UPLOAD_SEGMENT_REQUEST[..]).unwrap();
+        assert_eq!(p.specifier(), ccs::UPLOAD_SEGMENT);
+        assert!(p.toggle());
+    }
+
+    #[test]
+    fn test_construct_segments() {
+        let mut buf = [0xAA; 8];
+        let mut p = Packet::new_unchecked(&mut buf[..]);
+        p.set_command(0x19);
+        p.set_segment([b'm', b'-', b'c', 0, 0, 0, 0]);
+        assert_eq!(buf, DOWNLOAD_SEGMENT_LAST);
+        let mut buf = [0xAA; 8];
+        let mut p = Packet::new_unchecked(&mut buf[..]);
+        p.set_command(0x41);
+        p.set_addr(DEVICE_NAME);
+        p.set_data(27u32.to_le_bytes());
+        assert_eq!(buf, SEGMENTED_UPLOAD);
+    }
+
+    #[test]
+    fn test_parse_segmented() {
+        for (bytes, command) in client_fixtures() {
+            assert_eq!(
+                ClientCommand::from_bytes(bytes),
+                Ok(command),
+                "{bytes:02x?}"
+            );
+        }
+        for (bytes, command) in server_fixtures() {
+            assert_eq!(
+                ServerCommand::from_bytes(bytes),
+                Ok(command),
+                "{bytes:02x?}"
+            );
+        }
+        // The expedited subsets see the segmented forms as unsupported.
+        assert_eq!(
+            SdoResponse::from_bytes(&SEGMENTED_UPLOAD),
+            Ok(SdoResponse::Unsupported {
+                scs: 2,
+                addr: DEVICE_NAME
+            })
+        );
+        assert_eq!(
+            ClientCommand::from_bytes(&BLOCK_UPLOAD),
+            Ok(ClientCommand::Unsupported {
+                ccs: 5,
+                addr: DEVICE_NAME
+            })
+        );
+        assert_eq!(
+            ServerCommand::from_bytes(&[0xC0, 0x08, 0x10, 0, 0, 0, 0, 0]),
+            Ok(ServerCommand::Unsupported {
+                scs: 6,
+                addr: DEVICE_NAME
+            })
+        );
+        // Reserved bits: bits 3..0 of an upload segment request and a download segment
+        // response, bit 4 of a segmented initiate.
+        assert_eq!(
+            ClientCommand::from_bytes(&[0x61, 0, 0, 0, 0, 0, 0, 0]),
+            Err(Error::ReservedBits(0x61))
+        );
+        assert_eq!(
+            ServerCommand::from_bytes(&[0x31, 0, 0, 0, 0, 0, 0, 0]),
+            Err(Error::ReservedBits(0x31))
+        );
+        assert_eq!(
+            ClientCommand::from_bytes(&[0x31, 0x08, 0x10, 0, 0, 0, 0, 0]),
+            Err(Error::ReservedBits(0x31))
+        );
+        assert_eq!(
+            ServerCommand::from_bytes(&[0x51, 0x08, 0x10, 0, 0, 0, 0, 0]),
+            Err(Error::ReservedBits(0x51))
+        );
+    }
+
+    #[test]
+    fn test_emit_segmented() {
+        for (bytes, command) in client_fixtures() {
+            assert_eq!(&command.to_bytes(), bytes, "{command:?}");
+            assert_eq!(command.buffer_len(), 8);
+        }
+        for (bytes, command) in server_fixtures() {
+            assert_eq!(&command.to_bytes(), bytes, "{command:?}");
+        }
+        assert_eq!(
+            ClientCommand::from(SdoRequest::Upload { addr: STATUSWORD }).to_bytes(),
+            UPLOAD_STATUSWORD
+        );
+        assert_eq!(
+            ServerCommand::from(SdoResponse::Abort {
+                addr: STATUSWORD,
+                code: AbortCode::READ_ONLY
+            })
+            .to_bytes(),
+            ABORT_READ_ONLY
+        );
+    }
+
+    #[test]
+    fn segment_data() {
+        assert_eq!(SegmentData::from_slice(&[0; 8]), None);
+        assert!(segment(&[]).is_empty());
+        assert_eq!(segment(b"abc").len(), 3);
+        assert_eq!(segment(b"abc").as_bytes(), b"abc");
+        // An empty last segment: n = 7.
+        let empty = ServerCommand::UploadSegment {
+            toggle: false,
+            data: segment(&[]),
+            last: true,
+        };
+        assert_eq!(empty.to_bytes(), [0x0F, 0, 0, 0, 0, 0, 0, 0]);
+        // Bytes past n are not data, whatever they hold.
+        assert_eq!(
+            ServerCommand::from_bytes(&[0x0B, 1, 2, 3, 4, 5, 6, 7]),
+            Ok(ServerCommand::UploadSegment {
+                toggle: false,
+                data: segment(&[1, 2]),
+                last: true
+            })
+        );
+        assert_eq!(
+            ClientCommand::from_frame::<TestFrame>(&frame::classic(
+                CobId::new(0x603).unwrap(),
+                &UPLOAD_SEGMENT_REQUEST
+            )),
+            Ok((
+                NodeId::new(3).unwrap(),
+                ClientCommand::UploadSegment { toggle: true }
+            ))
+        );
+        let node = NodeId::new(3).unwrap();
+        let reply: TestFrame = ServerCommand::DownloadSegment { toggle: true }.to_frame(node);
+        assert_eq!(
+            ServerCommand::from_frame(&reply),
+            Ok((node, ServerCommand::DownloadSegment { toggle: true }))
+        );
+    }
+
+    #[test]
+    fn every_abort_code_of_cia_301_has_its_description() {
+        let table: [(u32, &str); 31] = [
+            (0x0503_0000, "toggle bit not alternated"),
+            (0x0504_0000, "SDO protocol timed out"),
+            (0x0504_0001, "command specifier not valid or unknown"),
+            (0x0504_0002, "invalid block size"),
+            (0x0504_0003, "invalid sequence number"),
+            (0x0504_0004, "CRC error"),
+            (0x0504_0005, "out of memory"),
+            (0x0601_0000, "unsupported access to an object"),
+            (0x0601_0001, "attempt to read a write-only object"),
+            (0x0601_0002, "attempt to write a read-only object"),
+            (0x0602_0000, "object does not exist"),
+            (0x0604_0041, "object cannot be mapped to the PDO"),
+            (0x0604_0042, "mapping would exceed the PDO length"),
+            (0x0604_0043, "general parameter incompatibility"),
+            (0x0604_0047, "general internal incompatibility"),
+            (0x0606_0000, "access failed due to a hardware error"),
+            (0x0607_0010, "length of service parameter does not match"),
+            (0x0607_0012, "length of service parameter too high"),
+            (0x0607_0013, "length of service parameter too low"),
+            (0x0609_0011, "sub-index does not exist"),
+            (0x0609_0030, "invalid value for parameter"),
+            (0x0609_0031, "value of parameter written too high"),
+            (0x0609_0032, "value of parameter written too low"),
+            (0x0609_0036, "maximum value is less than minimum value"),
+            (0x060A_0023, "resource not available: SDO connection"),
+            (0x0800_0000, "general error"),
+            (0x0800_0020, "data cannot be transferred or stored"),
+            (
+                0x0800_0021,
+                "data cannot be stored because of local control",
+            ),
+            (
+                0x0800_0022,
+                "data cannot be stored in the present device state",
+            ),
+            (0x0800_0023, "no object dictionary present"),
+            (0x0800_0024, "no data available"),
+        ];
+        for (code, text) in table {
+            assert_eq!(AbortCode(code).description(), Some(text), "{code:#010x}");
+        }
+        assert_eq!(AbortCode(0x0800_0025).description(), None);
+        assert_eq!(AbortCode(0).description(), None);
+    }
+
+    fn any_addr() -> impl Strategy<Value = ObjectAddr> {
+        (any::<u16>(), any::<u8>()).prop_map(|(index, sub)| ObjectAddr::new(index, sub))
+    }
+
+    fn any_sdo_data() -> impl Strategy<Value = SdoData> {
+        prop_oneof![
+            proptest::collection::vec(any::<u8>(), 1..=4)
+                .prop_map(|b| SdoData::from_slice(&b).unwrap()),
+            any::<[u8; 4]>().prop_map(SdoData::without_size),
+        ]
+    }
+
+    fn any_segment() -> impl Strategy<Value = SegmentData> {
+        proptest::collection::vec(any::<u8>(), 0..=7).prop_map(|b| segment(&b))
+    }
+
+    fn any_client_command() -> impl Strategy<Value = ClientCommand> {
+        prop_oneof![
+            (any_addr(), any_sdo_data())
+                .prop_map(|(addr, data)| ClientCommand::ExpeditedDownload { addr, data }),
+            (any_addr(), any::<Option<u32>>())
+                .prop_map(|(addr, size)| ClientCommand::InitiateDownload { addr, size }),
+            (any::<bool>(), any_segment(), any::<bool>()).prop_map(|(toggle, data, last)| {
+                ClientCommand::DownloadSegment { toggle, data, last }
+            }),
+            any_addr().prop_map(|addr| ClientCommand::InitiateUpload { addr }),
+            any::<bool>().prop_map(|toggle| ClientCommand::UploadSegment { toggle }),
+            (any_addr(), any::<u32>()).prop_map(|(addr, code)| ClientCommand::Abort {
+                addr,
+                code: AbortCode(code)
+            }),
+            (5u8..=7, any_addr()).prop_map(|(ccs, addr)| ClientCommand::Unsupported { ccs, addr }),
+        ]
+    }
+
+    fn any_server_command() -> impl Strategy<Value = ServerCommand> {
+        prop_oneof![
+            (any_addr(), any_sdo_data())
+                .prop_map(|(addr, data)| ServerCommand::ExpeditedUpload { addr, data }),
+            (any_addr(), any::<Option<u32>>())
+                .prop_map(|(addr, size)| ServerCommand::InitiateUpload { addr, size }),
+            any_addr().prop_map(|addr| ServerCommand::InitiateDownload { addr }),
+            any::<bool>().prop_map(|toggle| ServerCommand::DownloadSegment { toggle }),
+            (any::<bool>(), any_segment(), any::<bool>()).prop_map(|(toggle, data, last)| {
+                ServerCommand::UploadSegment { toggle, data, last }
+            }),
+            (any_addr(), any::<u32>()).prop_map(|(addr, code)| ServerCommand::Abort {
+                addr,
+                code: AbortCode(code)
+            }),
+            (5u8..=7, any_addr()).prop_map(|(scs, addr)| ServerCommand::Unsupported { scs, addr }),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn client_command_parse_of_emit(command in any_client_command()) {
+            prop_assert_eq!(ClientCommand::from_bytes(&command.to_bytes()), Ok(command));
+        }
+
+        #[test]
+        fn server_command_parse_of_emit(command in any_server_command()) {
+            prop_assert_eq!(ServerCommand::from_bytes(&command.to_bytes()), Ok(command));
+        }
+
+        #[test]
+        fn arbitrary_payloads_never_panic(data in proptest::collection::vec(any::<u8>(), 0..=12)) {
+            let client = ClientCommand::from_bytes(&data);
+            let server = ServerCommand::from_bytes(&data);
+            let _ = SdoRequest::from_bytes(&data);
+            let _ = SdoResponse::from_bytes(&data);
+            if data.len() != 8 {
+                prop_assert!(client.is_err() && server.is_err());
+            }
+            if let Ok(c) = client {
+                prop_assert_eq!(ClientCommand::from_bytes(&c.to_bytes()), Ok(c));
+            }
+            if let Ok(s) = server {
+                prop_assert_eq!(ServerCommand::from_bytes(&s.to_bytes()), Ok(s));
+            }
+        }
+
+        #[test]
+        fn arbitrary_8_byte_payloads_never_panic(data in any::<[u8; 8]>()) {
+            if let Ok(c) = ClientCommand::from_bytes(&data) {
+                prop_assert_eq!(ClientCommand::from_bytes(&c.to_bytes()), Ok(c));
+                if let Ok(request) = SdoRequest::from_bytes(&data) {
+                    // The expedited subset agrees with the full set where it says anything.
+                    if !matches!(request, SdoRequest::Unsupported { .. }) {
+                        prop_assert_eq!(ClientCommand::from(request), c);
+                    }
+                }
+            }
+            if let Ok(s) = ServerCommand::from_bytes(&data) {
+                prop_assert_eq!(ServerCommand::from_bytes(&s.to_bytes()), Ok(s));
+                if let Ok(response) = SdoResponse::from_bytes(&data) {
+                    if !matches!(response, SdoResponse::Unsupported { .. }) {
+                        prop_assert_eq!(ServerCommand::from(response), s);
+                    }
+                }
+            }
+        }
     }
 
     proptest! {
