@@ -109,6 +109,10 @@ pub enum DataType {
     Real32,
     /// VISIBLE_STRING, 0x0009.
     VisibleString,
+    /// OCTET_STRING, 0x000A.
+    OctetString,
+    /// DOMAIN, 0x000F: bytes of any length.
+    Domain,
     /// Any other data type code.
     Unknown(u16),
 }
@@ -126,6 +130,8 @@ impl DataType {
             0x0007 => DataType::Unsigned32,
             0x0008 => DataType::Real32,
             0x0009 => DataType::VisibleString,
+            0x000A => DataType::OctetString,
+            0x000F => DataType::Domain,
             other => DataType::Unknown(other),
         }
     }
@@ -142,6 +148,8 @@ impl DataType {
             DataType::Unsigned32 => 0x0007,
             DataType::Real32 => 0x0008,
             DataType::VisibleString => 0x0009,
+            DataType::OctetString => 0x000A,
+            DataType::Domain => 0x000F,
             DataType::Unknown(code) => code,
         }
     }
@@ -153,8 +161,19 @@ impl DataType {
             DataType::Integer8 | DataType::Unsigned8 => Some(8),
             DataType::Integer16 | DataType::Unsigned16 => Some(16),
             DataType::Integer32 | DataType::Unsigned32 | DataType::Real32 => Some(32),
-            DataType::VisibleString | DataType::Unknown(_) => None,
+            DataType::VisibleString
+            | DataType::OctetString
+            | DataType::Domain
+            | DataType::Unknown(_) => None,
         }
+    }
+
+    /// True for the types whose value is a run of bytes (strings and domains).
+    pub const fn is_bytes(self) -> bool {
+        matches!(
+            self,
+            DataType::VisibleString | DataType::OctetString | DataType::Domain
+        )
     }
 
     /// True for the signed integer types (whose PDO values need sign extension).

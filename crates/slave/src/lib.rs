@@ -1,8 +1,8 @@
 //! The CANopen slave core shared by the drive and encoder emulators.
 //!
 //! This crate owns what every CiA 301 slave of the rig does the same way: the object
-//! dictionary model ([`od`]), the expedited SDO server with the standard abort codes
-//! ([`sdo`]), the NMT slave state machine, the heartbeat producer and consumer
+//! dictionary model ([`od`]: scalars and byte strings), the SDO server, expedited and
+//! segmented, with the standard abort codes ([`sdo`]), the NMT slave state machine, the heartbeat producer and consumer
 //! ([`heartbeat`]), PDOs driven by their mapping parameters ([`pdo`]) and EMCY production,
 //! tied together by [`Slave`].
 //!

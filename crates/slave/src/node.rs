@@ -13,14 +13,14 @@ use protocol::od::{
     COB_ID_EMCY, COB_ID_SYNC, CONSUMER_HEARTBEAT_TIME, ERROR_REGISTER, ObjectAddr,
     PRODUCER_HEARTBEAT_TIME,
 };
-use protocol::sdo::{self as wire, AbortCode, SdoRequest, SdoResponse};
+use protocol::sdo::{self as wire, AbortCode, ClientCommand, ServerCommand};
 use protocol::sync::SyncRepr;
 use smallvec::SmallVec;
 
 use crate::heartbeat::{Consumer, ConsumerEvent, Producer, check_consumer_entry};
 use crate::od::{ObjectDictionary, OdError, Value};
 use crate::pdo::{self, Direction, PdoParams};
-use crate::sdo;
+use crate::sdo::{self, WriteCheck};
 use protocol::pdo::PdoMapping;
 
 /// Something the device application must know about.
@@ -183,6 +183,8 @@ pub struct Slave<D> {
     tpdos: Vec<TpdoSchedule>,
     rpdos: Vec<RpdoMonitor>,
     params: ParamCache,
+    /// The SDO server and its transfer in progress.
+    sdo: sdo::Server,
     counters: Counters,
     /// [`Slave::next_deadline`] as last computed; forgotten by every call that may move a timer.
     deadline: Cell<Option<Option<Duration>>>,
@@ -304,6 +306,7 @@ impl<D: ObjectDictionary> Slave<D> {
             tpdos,
             rpdos,
             params: ParamCache::default(),
+            sdo: sdo::Server::default(),
             counters: Counters::default(),
             deadline: Cell::new(None),
         }
@@ -469,6 +472,7 @@ impl<D: ObjectDictionary> Slave<D> {
         let transition = from.on_command(nmt.command);
         match transition.reset {
             Some(scope) => {
+                self.sdo.cancel();
                 self.od.reset(scope);
                 for r in &mut self.rpdos {
                     r.last_received = None;
@@ -531,8 +535,8 @@ impl<D: ObjectDictionary> Slave<D> {
         }
         let data = frame.data();
         let mut out = Output::with(Disposition::Consumed);
-        let request = match SdoRequest::from_bytes(data) {
-            Ok(request) => request,
+        let command = match ClientCommand::from_bytes(data) {
+            Ok(command) => command,
             Err(_) => {
                 self.counters.malformed += 1;
                 // An 8-byte request with reserved bits set still names its object: abort it so
@@ -543,7 +547,7 @@ impl<D: ObjectDictionary> Slave<D> {
                 };
                 out.disposition = Disposition::Malformed;
                 self.respond(
-                    SdoResponse::Abort {
+                    ServerCommand::Abort {
                         addr: packet.addr(),
                         code: AbortCode::UNKNOWN_COMMAND,
                     },
@@ -552,45 +556,22 @@ impl<D: ObjectDictionary> Slave<D> {
                 return out;
             }
         };
-        let (response, written) = match request {
-            SdoRequest::Download { addr, data }
-                if addr.index == CONSUMER_HEARTBEAT_TIME && addr.sub > 0 =>
-            {
-                let result =
-                    sdo::decode_download(&self.od, self.state, addr, &data).and_then(|value| {
-                        let others = (1..=u8::MAX)
-                            .filter(|&sub| sub != addr.sub)
-                            .map_while(|sub| self.od.read(CONSUMER_HEARTBEAT_TIME.sub(sub)).ok())
-                            .map(Value::raw);
-                        check_consumer_entry(value.raw(), others)?;
-                        self.od.write(addr, value)
-                    });
-                match result {
-                    Ok(()) => (Some(SdoResponse::DownloadAck { addr }), Some(addr)),
-                    Err(e) => (
-                        Some(SdoResponse::Abort {
-                            addr,
-                            code: e.into(),
-                        }),
-                        None,
-                    ),
-                }
-            }
-            _ => sdo::serve(&mut self.od, self.state, &request),
-        };
-        if let Some(response) = response {
+        let served = self
+            .sdo
+            .serve(&mut self.od, self.state, now, command, &ConsumerCheck);
+        if let Some(response) = served.response {
             self.respond(response, &mut out);
         }
-        if let Some(addr) = written {
+        if let Some(addr) = served.written {
             self.after_write(now, addr);
             out.events.push(Event::Written(addr));
         }
         out
     }
 
-    fn respond<F: Frame>(&mut self, response: SdoResponse, out: &mut Output<F>) {
+    fn respond<F: Frame>(&mut self, response: ServerCommand, out: &mut Output<F>) {
         self.counters.sdo_requests += 1;
-        if matches!(response, SdoResponse::Abort { .. }) {
+        if matches!(response, ServerCommand::Abort { .. }) {
             self.counters.sdo_aborts += 1;
         }
         out.frames.push(response.to_frame(self.node));
@@ -710,6 +691,12 @@ impl<D: ObjectDictionary> Slave<D> {
                 .to_frame(),
             );
         }
+        if let Some(abort) = self.sdo.poll(now) {
+            // No SDO traffic in stopped: the transfer just ends there.
+            if self.state.sdo_allowed() {
+                self.respond(abort, &mut out);
+            }
+        }
         for event in self.consumer.poll(now) {
             if let ConsumerEvent::Lost(node) = event {
                 out.events.push(Event::HeartbeatLost(node));
@@ -762,12 +749,16 @@ impl<D: ObjectDictionary> Slave<D> {
             .iter()
             .filter(|_| pdo)
             .map(|r| self.rpdo_deadline(r));
-        [self.producer.next_due(), self.consumer.next_deadline()]
-            .into_iter()
-            .chain(tpdos)
-            .chain(rpdos)
-            .flatten()
-            .min()
+        [
+            self.producer.next_due(),
+            self.consumer.next_deadline(),
+            self.sdo.deadline(),
+        ]
+        .into_iter()
+        .chain(tpdos)
+        .chain(rpdos)
+        .flatten()
+        .min()
     }
 
     /// Build transmit PDO `n` from the current dictionary values.
@@ -817,5 +808,22 @@ impl<D: ObjectDictionary> Slave<D> {
             vendor,
         };
         Some(protocol::frame::classic(cob, &repr.to_bytes()))
+    }
+}
+
+/// The heartbeat consumer's check on every write of a 0x1016 entry: at most one entry per
+/// monitored node (CiA 301 aborts a second one with 0x0604_0043).
+struct ConsumerCheck;
+
+impl<D: ObjectDictionary> WriteCheck<D> for ConsumerCheck {
+    fn check(&self, od: &D, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
+        if addr.index != CONSUMER_HEARTBEAT_TIME || addr.sub == 0 {
+            return Ok(());
+        }
+        let others = (1..=u8::MAX)
+            .filter(|&sub| sub != addr.sub)
+            .map_while(|sub| od.read(CONSUMER_HEARTBEAT_TIME.sub(sub)).ok())
+            .map(Value::raw);
+        check_consumer_entry(value.raw(), others)
     }
 }

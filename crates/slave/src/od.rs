@@ -3,6 +3,11 @@
 //! The SDO server and the PDO code talk to a device through the [`ObjectDictionary`] trait. A
 //! device either uses the table [`Dictionary`] directly (both emulators do) or wraps it to
 //! compute some values on demand.
+//!
+//! Scalar entries hold a [`Value`] (at most 4 bytes, what PDOs map); byte-string entries
+//! (VISIBLE_STRING, OCTET_STRING, DOMAIN: device name, versions, vendor parameters) hold bytes
+//! of any length, read and written through [`ObjectDictionary::read_bytes`] and
+//! [`ObjectDictionary::write_bytes`] by the segmented SDO server, never mapped.
 
 use std::fmt;
 use std::ops::RangeInclusive;
@@ -11,7 +16,8 @@ pub use protocol::heartbeat::Reset;
 pub use protocol::od::{Access, DataType, Index, ObjectAddr};
 pub use protocol::pdo::MappingEntry;
 
-/// A typed object value. Every type fits an expedited SDO transfer (at most 4 bytes).
+/// A typed scalar object value. Every type fits an expedited SDO transfer (at most 4 bytes);
+/// byte strings are kept apart (see [`Entry::bytes`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Value {
     /// BOOLEAN (one byte over SDO, one bit in a PDO).
@@ -88,7 +94,10 @@ impl Value {
             DataType::Unsigned16 => Value::U16(raw as u16),
             DataType::Unsigned32 => Value::U32(raw),
             DataType::Real32 => Value::F32(f32::from_bits(raw)),
-            DataType::VisibleString | DataType::Unknown(_) => return None,
+            DataType::VisibleString
+            | DataType::OctetString
+            | DataType::Domain
+            | DataType::Unknown(_) => return None,
         })
     }
 
@@ -151,13 +160,17 @@ impl fmt::Display for Value {
     }
 }
 
-/// Size in bytes of a stored data type in an SDO transfer, `None` if not storable.
+/// Size in bytes of a scalar data type in an SDO transfer, `None` for byte strings and
+/// unknown types.
 pub const fn type_size(data_type: DataType) -> Option<usize> {
     match data_type {
         DataType::Boolean | DataType::Integer8 | DataType::Unsigned8 => Some(1),
         DataType::Integer16 | DataType::Unsigned16 => Some(2),
         DataType::Integer32 | DataType::Unsigned32 | DataType::Real32 => Some(4),
-        DataType::VisibleString | DataType::Unknown(_) => None,
+        DataType::VisibleString
+        | DataType::OctetString
+        | DataType::Domain
+        | DataType::Unknown(_) => None,
     }
 }
 
@@ -186,6 +199,8 @@ pub enum OdError {
     Incompatible,
     /// The value has a type other than the object's: abort 0x0607_0010.
     DataType,
+    /// The bytes are more than the object holds: abort 0x0607_0012.
+    TooLong,
 }
 
 impl OdError {
@@ -202,6 +217,7 @@ impl OdError {
             OdError::CannotMap => 0x0604_0041,
             OdError::PdoTooLong => 0x0604_0042,
             OdError::Incompatible => 0x0604_0043,
+            OdError::TooLong => 0x0607_0012,
         }
     }
 }
@@ -220,6 +236,7 @@ impl fmt::Display for OdError {
             OdError::PdoTooLong => "PDO mapping exceeds 64 bits",
             OdError::Incompatible => "value conflicts with another parameter",
             OdError::DataType => "value has the wrong data type",
+            OdError::TooLong => "more bytes than the object holds",
         })
     }
 }
@@ -263,6 +280,27 @@ pub trait ObjectDictionary {
     /// Unknown entry, [`OdError::DataType`], [`OdError::ValueRange`], or a consistency error.
     fn write(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError>;
 
+    /// Read a byte-string entry (VISIBLE_STRING, OCTET_STRING, DOMAIN).
+    ///
+    /// # Errors
+    /// Unknown entry, or [`OdError::DataType`] for a scalar entry (and by default: a
+    /// dictionary without byte strings).
+    fn read_bytes(&self, addr: ObjectAddr) -> Result<&[u8], OdError> {
+        self.info(addr)?;
+        Err(OdError::DataType)
+    }
+
+    /// Check and store the bytes of a byte-string entry.
+    ///
+    /// # Errors
+    /// Unknown entry, [`OdError::DataType`] for a scalar entry, [`OdError::TooLong`] for more
+    /// bytes than the entry holds.
+    fn write_bytes(&mut self, addr: ObjectAddr, bytes: &[u8]) -> Result<(), OdError> {
+        let _ = bytes;
+        self.info(addr)?;
+        Err(OdError::DataType)
+    }
+
     /// Return entries to their power-on values: communication parameters (0x1000..=0x1FFF)
     /// for [`Reset::Communication`], everything for [`Reset::Application`].
     fn reset(&mut self, scope: Reset);
@@ -282,10 +320,26 @@ const fn is_communication(addr: ObjectAddr) -> bool {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
     info: EntryInfo,
+    /// The scalar value (a placeholder for a byte string).
     value: Value,
     default: Value,
     range: Option<RangeInclusive<f64>>,
+    /// The value of a byte-string entry, kept out of line: scalars are what every frame
+    /// touches.
+    bytes: Option<Box<Bytes>>,
 }
+
+/// The value of a byte-string entry.
+#[derive(Debug, Clone, PartialEq)]
+struct Bytes {
+    value: Vec<u8>,
+    default: Vec<u8>,
+    /// The most bytes a write may store.
+    capacity: usize,
+}
+
+/// The capacity of a writable byte-string entry unless [`Entry::capacity`] sets another.
+pub const DEFAULT_BYTES_CAPACITY: usize = 255;
 
 impl Entry {
     /// An entry with `access` and power-on value `value` (whose type is the entry's type).
@@ -300,7 +354,41 @@ impl Entry {
             value,
             default: value,
             range: None,
+            bytes: None,
         }
+    }
+
+    /// A byte-string entry of `data_type` (VISIBLE_STRING, OCTET_STRING or DOMAIN; any other
+    /// type is taken as DOMAIN) with power-on value `value`. A write may store up to
+    /// [`DEFAULT_BYTES_CAPACITY`] bytes, or the length of `value` if longer.
+    pub fn bytes(access: Access, data_type: DataType, value: &[u8]) -> Entry {
+        let data_type = if data_type.is_bytes() {
+            data_type
+        } else {
+            DataType::Domain
+        };
+        let mut entry = Entry::new(access, Value::U8(0));
+        entry.info.data_type = data_type;
+        entry.bytes = Some(Box::new(Bytes {
+            value: value.to_vec(),
+            default: value.to_vec(),
+            capacity: DEFAULT_BYTES_CAPACITY.max(value.len()),
+        }));
+        entry
+    }
+
+    /// A VISIBLE_STRING entry.
+    pub fn visible_string(access: Access, text: &str) -> Entry {
+        Entry::bytes(access, DataType::VisibleString, text.as_bytes())
+    }
+
+    /// Let writes of a byte-string entry store at most `capacity` bytes (no effect on a
+    /// scalar entry).
+    pub fn capacity(mut self, capacity: usize) -> Entry {
+        if let Some(bytes) = &mut self.bytes {
+            bytes.capacity = capacity;
+        }
+        self
     }
 
     /// A read-only entry.
@@ -341,9 +429,14 @@ impl Entry {
         self.info
     }
 
-    /// Return the current value.
+    /// Return the current value (of a scalar entry; see [`Entry::bytes_value`]).
     pub fn value(&self) -> Value {
         self.value
+    }
+
+    /// Return the current bytes of a byte-string entry, `None` for a scalar entry.
+    pub fn bytes_value(&self) -> Option<&[u8]> {
+        self.bytes.as_deref().map(|b| b.value.as_slice())
     }
 }
 
@@ -437,9 +530,16 @@ impl Dictionary {
         self.entries.iter().map(|(addr, entry)| (*addr, entry))
     }
 
-    /// Return an entry's value.
+    /// Return a scalar entry's value.
     pub fn get(&self, addr: ObjectAddr) -> Option<Value> {
-        self.lookup(addr).map(|e| e.value)
+        self.lookup(addr)
+            .filter(|e| e.bytes.is_none())
+            .map(|e| e.value)
+    }
+
+    /// Return a byte-string entry's bytes.
+    pub fn get_bytes(&self, addr: ObjectAddr) -> Option<&[u8]> {
+        self.lookup(addr).and_then(Entry::bytes_value)
     }
 
     /// Return an integer entry's value widened to `i64`.
@@ -563,9 +663,30 @@ impl ObjectDictionary for Dictionary {
     }
 
     fn read(&self, addr: ObjectAddr) -> Result<Value, OdError> {
-        self.lookup(addr)
-            .map(|e| e.value)
-            .ok_or_else(|| self.missing(addr))
+        match self.lookup(addr) {
+            Some(e) if e.bytes.is_none() => Ok(e.value),
+            Some(_) => Err(OdError::DataType),
+            None => Err(self.missing(addr)),
+        }
+    }
+
+    fn read_bytes(&self, addr: ObjectAddr) -> Result<&[u8], OdError> {
+        let entry = self.lookup(addr).ok_or_else(|| self.missing(addr))?;
+        entry.bytes_value().ok_or(OdError::DataType)
+    }
+
+    fn write_bytes(&mut self, addr: ObjectAddr, bytes: &[u8]) -> Result<(), OdError> {
+        let entry = self.lookup(addr).ok_or_else(|| self.missing(addr))?;
+        let capacity = entry.bytes.as_ref().ok_or(OdError::DataType)?.capacity;
+        if bytes.len() > capacity {
+            return Err(OdError::TooLong);
+        }
+        self.touch(addr);
+        if let Some(stored) = &mut self.entry_mut(addr)?.bytes {
+            stored.value.clear();
+            stored.value.extend_from_slice(bytes);
+        }
+        Ok(())
     }
 
     fn write(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
@@ -598,6 +719,9 @@ impl ObjectDictionary for Dictionary {
             let communication = (0x1000..=0x1FFF).contains(&addr.index.0);
             if communication || scope == Reset::Application {
                 entry.value = entry.default;
+                if let Some(bytes) = &mut entry.bytes {
+                    bytes.value.clone_from(&bytes.default);
+                }
             }
         }
     }

@@ -327,9 +327,10 @@ fn sdo_abort_codes() {
         (download(0x1000, 0, &[1, 0, 0, 0]), 0x0601_0002),
         (download(0x6004, 0, &[1, 0, 0, 0]), 0x0601_0002),
         (download(0x2100, 0, &[0xE9, 0x03]), 0x0609_0030),
-        // Segmented download, segment, segmented upload segment, block download / upload.
-        ([0x21, 0x00, 0x10, 0x00, 8, 0, 0, 0], 0x0504_0001),
-        ([0x00, 0x00, 0x10, 0x00, 0, 0, 0, 0], 0x0504_0001),
+        // Segmented download of a constant, a segment with no transfer in progress (the
+        // abort names no object), block download.
+        ([0x21, 0x00, 0x10, 0x00, 8, 0, 0, 0], 0x0601_0002),
+        ([0x00, 0x00, 0x00, 0x00, 0, 0, 0, 0], 0x0504_0001),
         ([0xC6, 0x00, 0x10, 0x00, 0, 0, 0, 0], 0x0504_0001),
     ];
     for (request, code) in cases {
