@@ -14,4 +14,5 @@ pub mod master;
 pub mod node;
 pub mod plan;
 pub mod plot;
+pub mod scan;
 pub mod telemetry;
