@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use controller::cli::{design, load_config, probe, run, timing};
+use controller::cli::{decode, design, load_config, probe, run, timing};
 use sim::cli::{sim as simulate, study};
 
 /// CANopen controller for inverted pendulums.
@@ -27,6 +27,8 @@ enum Command {
     Probe(probe::Args),
     /// Analyse the timing of a control loop from a candump log.
     Timing(timing::Args),
+    /// Say what every frame of a candump log means in CANopen terms (or only what changed).
+    Decode(decode::Args),
     /// Controller studies: estimators, delay-aware gain, region of attraction.
     Study(study::Args),
     /// Print the effective configuration (defaults, or FILE with its defaults filled in).
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Probe(args) => probe::run(args),
         Command::Timing(args) => timing::run(args),
+        Command::Decode(args) => decode::run(args),
         Command::Study(args) => study::run(args),
         Command::PrintConfig { config } => load_config(config.as_deref()).map(|c| {
             print!("{}", c.to_toml_string());

@@ -72,6 +72,41 @@ impl ErrorCode {
     }
 }
 
+impl ErrorCode {
+    /// Return the CiA 301 error code class (table 21) the code belongs to, by its high bits:
+    /// the meaning of a code that has no name of its own.
+    pub const fn class(self) -> &'static str {
+        match self.0 >> 8 {
+            0x00 => "error reset or no error",
+            0x10..=0x1F => "generic error",
+            0x21 => "current, device input side",
+            0x22 => "current inside the device",
+            0x23 => "current, device output side",
+            0x20..=0x2F => "current",
+            0x31 => "mains voltage",
+            0x32 => "voltage inside the device",
+            0x33 => "output voltage",
+            0x30..=0x3F => "voltage",
+            0x41 => "ambient temperature",
+            0x42 => "device temperature",
+            0x40..=0x4F => "temperature",
+            0x50..=0x5F => "device hardware",
+            0x61 => "internal software",
+            0x62 => "user software",
+            0x63 => "data set",
+            0x60..=0x6F => "device software",
+            0x70..=0x7F => "additional modules",
+            0x81 => "communication",
+            0x82 => "protocol error",
+            0x80..=0x8F => "monitoring",
+            0x90..=0x9F => "external error",
+            0xF0 => "additional functions",
+            0xFF => "device specific",
+            _ => "reserved",
+        }
+    }
+}
+
 impl fmt::Display for ErrorCode {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let name = match *self {
@@ -354,5 +389,15 @@ mod test {
             let frame: TestFrame = repr.to_frame(node);
             prop_assert_eq!(EmcyRepr::from_frame(&frame), Ok((node, repr)));
         }
+    }
+
+    #[test]
+    fn code_classes() {
+        assert_eq!(ErrorCode(0x2311).class(), "current, device output side");
+        assert_eq!(ErrorCode::CAN_OVERRUN.class(), "communication");
+        assert_eq!(ErrorCode(0x8611).class(), "monitoring");
+        assert_eq!(ErrorCode(0xFF42).class(), "device specific");
+        assert_eq!(ErrorCode(0x0000).class(), "error reset or no error");
+        assert_eq!(ErrorCode(0xA000).class(), "reserved");
     }
 }

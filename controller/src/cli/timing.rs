@@ -179,20 +179,7 @@ fn analysis_config(args: &Args) -> Result<AnalysisConfig, Failure> {
     let mut spec = CycleSpec::default();
     if let Some(path) = &args.config {
         let rig = super::load_config(Some(path))?;
-        let catalogue = &rig.catalogue;
-        spec.sync_id = u32::from(catalogue.sync.cob_id.raw());
-        spec.encoder_ids = vec![
-            u32::from(catalogue.cart_encoder_tpdo1_cob_id().raw()),
-            u32::from(catalogue.pendulum_encoder_tpdo1_cob_id().raw()),
-        ];
-        spec.drive_tpdo_ids = vec![
-            u32::from(catalogue.drive_tpdo1_cob_id().raw()),
-            u32::from(catalogue.drive_tpdo2_cob_id().raw()),
-        ];
-        spec.command_id = u32::from(catalogue.drive_rpdo1_cob_id().raw());
-        spec.nominal_period = Duration::from_secs_f64(rig.timing.sample_period_s);
-        spec.counter_overflow =
-            (catalogue.sync.counter_overflow > 0).then_some(catalogue.sync.counter_overflow);
+        spec = CycleSpec::from_catalogue(&rig.catalogue);
         config.bitrate = rig.bus.bitrate;
     }
     if let Some(id) = args.sync_id {
@@ -257,7 +244,7 @@ fn analysis_config(args: &Args) -> Result<AnalysisConfig, Failure> {
 }
 
 /// The input, decompressed when it starts with the gzip magic bytes.
-fn open_input(path: &Path) -> Result<Box<dyn Read>, Failure> {
+pub(crate) fn open_input(path: &Path) -> Result<Box<dyn Read>, Failure> {
     let raw: Box<dyn Read> = if path == Path::new("-") {
         Box::new(std::io::stdin().lock())
     } else {
@@ -492,6 +479,14 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     if let Some(path) = &args.plot {
         plot::render(path, (1000, 1200), &figure(&report))
             .map_err(|e| Failure::runtime(anyhow!("--plot {e}")))?;
+    }
+    if report.input.frames == 0 && report.input.untimed_frames > 0 {
+        return Err(Failure::runtime(anyhow!(
+            "{}: the log has no timestamps: {} ({} frames without)",
+            args.log.display(),
+            timing::report::UNTIMED,
+            report.input.untimed_frames
+        )));
     }
     if report.input.frames == 0 {
         return Err(Failure::runtime(anyhow!(

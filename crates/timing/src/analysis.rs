@@ -220,8 +220,7 @@ pub struct Analyzer {
     rates: Bitrates,
     bits: load::BitCounter,
     line_no: u64,
-    carry: Vec<u8>,
-    carry_too_long: bool,
+    lines: parse::LineSplitter,
     input: InputReport,
     delta: Option<bool>,
     relative_buffer: Vec<(Record, u64)>,
@@ -268,8 +267,7 @@ impl Analyzer {
             rates,
             bits: load::BitCounter::new(),
             line_no: 0,
-            carry: Vec::new(),
-            carry_too_long: false,
+            lines: parse::LineSplitter::default(),
             input: InputReport::default(),
             delta,
             relative_buffer: Vec::new(),
@@ -292,47 +290,19 @@ impl Analyzer {
     }
 
     /// Feeds a chunk of the log.
-    pub fn push_bytes(&mut self, mut chunk: &[u8]) {
-        if !self.carry.is_empty() || self.carry_too_long {
-            match memchr::memchr(b'\n', chunk) {
-                None => {
-                    self.extend_carry(chunk);
-                    return;
-                }
-                Some(end) => {
-                    self.extend_carry(&chunk[..end]);
-                    let carry = std::mem::take(&mut self.carry);
-                    if self.carry_too_long {
-                        self.carry_too_long = false;
-                        self.line_no += 1;
-                        self.input.lines += 1;
-                        self.malformed(ParseError::TooLong, &carry);
-                    } else {
-                        self.push_line(&carry);
-                    }
-                    self.carry = carry;
-                    self.carry.clear();
-                    chunk = &chunk[end + 1..];
-                }
-            }
-        }
-        while let Some(end) = memchr::memchr(b'\n', chunk) {
-            self.push_line(&chunk[..end]);
-            chunk = &chunk[end + 1..];
-        }
-        self.extend_carry(chunk);
+    pub fn push_bytes(&mut self, chunk: &[u8]) {
+        let mut lines = std::mem::take(&mut self.lines);
+        lines.push(chunk, |line, too_long| self.split_line(line, too_long));
+        self.lines = lines;
     }
 
-    fn extend_carry(&mut self, bytes: &[u8]) {
-        if self.carry_too_long {
-            return;
-        }
-        if self.carry.len() + bytes.len() > parse::MAX_LINE {
-            let room = parse::MAX_LINE - self.carry.len();
-            self.carry.extend_from_slice(&bytes[..room]);
-            self.carry_too_long = true;
+    fn split_line(&mut self, line: &[u8], too_long: bool) {
+        if too_long {
+            self.line_no += 1;
+            self.input.lines += 1;
+            self.malformed(ParseError::TooLong, line);
         } else {
-            self.carry.extend_from_slice(bytes);
+            self.push_line(line);
         }
     }
 
@@ -368,7 +338,9 @@ impl Analyzer {
                 }
             }
             Ok(Parsed::Blank) => self.input.blank += 1,
-            Ok(Parsed::Annotation) => self.input.annotations += 1,
+            Ok(Parsed::Annotation | Parsed::Elision | Parsed::Notice) => {
+                self.input.annotations += 1;
+            }
             Err(error) => self.malformed(error, line),
         }
     }
@@ -397,9 +369,16 @@ impl Analyzer {
     }
 
     fn record(&mut self, record: &Record, line_no: u64) {
-        if record.time_kind == TimeKind::Absolute {
-            self.frame(record.iface, record.time_ns, &record.frame);
-            return;
+        match record.time_kind {
+            TimeKind::Absolute => {
+                self.frame(record.iface, record.time_ns, &record.frame);
+                return;
+            }
+            TimeKind::None => {
+                self.input.untimed_frames += 1;
+                return;
+            }
+            TimeKind::Relative => {}
         }
         match self.delta {
             Some(true) => {
@@ -559,15 +538,8 @@ impl Analyzer {
 
     /// Ends the input and computes the report.
     pub fn finish(mut self) -> Report {
-        if self.carry_too_long {
-            let carry = std::mem::take(&mut self.carry);
-            self.line_no += 1;
-            self.input.lines += 1;
-            self.malformed(ParseError::TooLong, &carry);
-        } else if !self.carry.is_empty() {
-            let carry = std::mem::take(&mut self.carry);
-            self.push_line(&carry);
-        }
+        let mut lines = std::mem::take(&mut self.lines);
+        lines.finish(|line, too_long| self.split_line(line, too_long));
         if self.delta.is_none() {
             let delta = false;
             self.decide(delta);

@@ -23,6 +23,7 @@
 
 use std::time::Duration;
 
+use protocol::catalogue::Catalogue;
 use serde::Serialize;
 
 use crate::stats::{Decimator, Distribution, RelativeDistribution, SignedDistribution, Summary};
@@ -46,19 +47,35 @@ pub struct CycleSpec {
     pub iface: Option<String>,
 }
 
-impl Default for CycleSpec {
-    /// The default catalogue: SYNC 0x080 every 10 ms with counter 1..=240, encoders 0x182 and
-    /// 0x183, drive TPDOs 0x181 and 0x281, command RPDO 0x201.
-    fn default() -> Self {
+impl CycleSpec {
+    /// The cycle of a message catalogue: its SYNC (COB-ID, period, counter overflow), the
+    /// encoder and drive TPDOs and the drive RPDO, on any interface.
+    pub fn from_catalogue(catalogue: &Catalogue) -> Self {
+        let cob = |id: protocol::id::CobId| u32::from(id.raw());
         CycleSpec {
-            sync_id: 0x080,
-            encoder_ids: vec![0x182, 0x183],
-            drive_tpdo_ids: vec![0x181, 0x281],
-            command_id: 0x201,
-            nominal_period: Duration::from_millis(10),
-            counter_overflow: Some(240),
+            sync_id: cob(catalogue.sync.cob_id),
+            encoder_ids: vec![
+                cob(catalogue.cart_encoder_tpdo1_cob_id()),
+                cob(catalogue.pendulum_encoder_tpdo1_cob_id()),
+            ],
+            drive_tpdo_ids: vec![
+                cob(catalogue.drive_tpdo1_cob_id()),
+                cob(catalogue.drive_tpdo2_cob_id()),
+            ],
+            command_id: cob(catalogue.drive_rpdo1_cob_id()),
+            nominal_period: Duration::from_micros(u64::from(catalogue.sync.period_us)),
+            counter_overflow: (catalogue.sync.counter_overflow > 0)
+                .then_some(catalogue.sync.counter_overflow),
             iface: None,
         }
+    }
+}
+
+impl Default for CycleSpec {
+    /// The default catalogue's cycle: SYNC 0x080 every 10 ms with counter 1..=240, encoders
+    /// 0x182 and 0x183, drive TPDOs 0x181 and 0x281, command RPDO 0x201.
+    fn default() -> Self {
+        CycleSpec::from_catalogue(&Catalogue::default())
     }
 }
 
@@ -805,5 +822,25 @@ mod test {
         let lateness = r.lateness_us.unwrap();
         assert_eq!(lateness.max, 5000.0);
         assert_eq!(stream(&r, 0x201).missing, 0);
+    }
+
+    #[test]
+    fn spec_follows_the_catalogue() {
+        let spec = CycleSpec::default();
+        assert_eq!(spec.sync_id, 0x080);
+        assert_eq!(spec.encoder_ids, [0x182, 0x183]);
+        assert_eq!(spec.drive_tpdo_ids, [0x181, 0x281]);
+        assert_eq!(spec.command_id, 0x201);
+        assert_eq!(spec.nominal_period, Duration::from_millis(10));
+        assert_eq!(spec.counter_overflow, Some(240));
+        let mut catalogue = Catalogue::default();
+        catalogue.nodes.drive = protocol::id::NodeId::new(5).unwrap();
+        catalogue.sync.counter_overflow = 0;
+        catalogue.sync.period_us = 2_000;
+        let spec = CycleSpec::from_catalogue(&catalogue);
+        assert_eq!(spec.drive_tpdo_ids, [0x185, 0x285]);
+        assert_eq!(spec.command_id, 0x205);
+        assert_eq!(spec.counter_overflow, None);
+        assert_eq!(spec.nominal_period, Duration::from_millis(2));
     }
 }

@@ -13,11 +13,22 @@
 //!   ` (1700000000.123456)  vcan0  123   [4]  DE AD BE EF`, with `[8]` classic and `[08]` /
 //!   `[64]` FD lengths, `{E}` raw DLCs, `remote request`, the `RX - -` / `TX B E` fields of
 //!   `-x`, the `'ascii'` column of `-a`, `ERRORFRAME` markers, and the colour escapes of `-c`;
+//! * the console output of plain `candump` (and `-x`, `-e`, `-a`) without timestamps:
+//!   `  can0  123   [4]  DE AD BE EF`, and the log format without its `(timestamp)`; such a
+//!   record is [`TimeKind::None`];
+//! * identifiers of 1..=8 hex digits as hand-written logs and other tools have them: up to 3
+//!   digits standard, more extended;
+//! * what people add when they paste a log: a line number before each record (`12 (…) can0 …`,
+//!   `12: …`), `#` and `//` comment lines, `...` elision lines ([`Parsed::Elision`]), and
+//!   candump's notices (`Enabling Logfile '…'`, `Warning: …`), also with a record glued to
+//!   their end ([`Parsed::Notice`]);
 //! * `DROPCOUNT:` lines, which candump writes when the socket dropped frames (capture loss);
-//! * blank lines, `#` comments and the tab-indented error-frame explanations of `candump -e`.
+//! * blank lines and the error-frame explanations of `candump -e` (tab- or space-indented).
 //!
 //! The parser is pure and stateless: text-form timestamps are returned as they are written
-//! (`-td` deltas are not accumulated here, see [`TimeKind`]).
+//! (`-td` deltas are not accumulated here, see [`TimeKind`]). The bytes of a stream become
+//! lines through [`LineSplitter`], which caps a line's length so that no input makes it buffer
+//! without bound.
 
 use core::fmt;
 
@@ -118,6 +129,79 @@ impl Default for CanFrame {
     }
 }
 
+/// A logged frame is an `embedded_can` frame, so the protocol crate's decoders (the catalogue's
+/// `classify` among them) read it as they read a frame off the bus. An error frame reads as a
+/// data frame with its error class as an extended identifier; callers that care check
+/// [`CanFrame::kind`] first.
+impl embedded_can::Frame for CanFrame {
+    fn new(id: impl Into<embedded_can::Id>, data: &[u8]) -> Option<Self> {
+        if data.len() > 64 {
+            return None;
+        }
+        let mut frame = CanFrame::empty();
+        match id.into() {
+            embedded_can::Id::Standard(id) => frame.id = u32::from(id.as_raw()),
+            embedded_can::Id::Extended(id) => {
+                frame.id = id.as_raw();
+                frame.extended = true;
+            }
+        }
+        frame.kind = if data.len() > 8 {
+            FrameKind::Fd
+        } else {
+            FrameKind::Data
+        };
+        // At most 64 bytes.
+        frame.len = data.len() as u8;
+        frame.dlc = frame.len;
+        frame.data[..data.len()].copy_from_slice(data);
+        Some(frame)
+    }
+
+    fn new_remote(id: impl Into<embedded_can::Id>, dlc: usize) -> Option<Self> {
+        if dlc > 8 {
+            return None;
+        }
+        let mut frame = Self::new(id, &[])?;
+        frame.kind = FrameKind::Remote;
+        // At most 8.
+        frame.len = dlc as u8;
+        frame.dlc = frame.len;
+        Some(frame)
+    }
+
+    fn is_extended(&self) -> bool {
+        self.extended
+    }
+
+    fn is_remote_frame(&self) -> bool {
+        self.kind == FrameKind::Remote
+    }
+
+    fn id(&self) -> embedded_can::Id {
+        let standard = if self.extended {
+            None
+        } else {
+            // A standard identifier is at most 0x7FF.
+            embedded_can::StandardId::new(self.id as u16).map(embedded_can::Id::Standard)
+        };
+        standard.unwrap_or_else(|| {
+            embedded_can::Id::Extended(
+                embedded_can::ExtendedId::new(self.id & EFF_MASK)
+                    .unwrap_or(embedded_can::ExtendedId::ZERO),
+            )
+        })
+    }
+
+    fn dlc(&self) -> usize {
+        usize::from(self.dlc)
+    }
+
+    fn data(&self) -> &[u8] {
+        self.payload()
+    }
+}
+
 impl PartialEq for CanFrame {
     fn eq(&self, other: &Self) -> bool {
         self.id == other.id
@@ -164,6 +248,8 @@ pub enum TimeKind {
     /// A small text-form time (`-td` or `-tz`): either the time since the previous frame or the
     /// time since the first one. The caller decides which (see `TimeFormat` of the analyser).
     Relative,
+    /// The record has no timestamp (console output of `candump` without `-t`); `time_ns` is 0.
+    None,
 }
 
 /// An interface name, stored inline (at most [`IFACE_MAX`] bytes).
@@ -268,6 +354,10 @@ pub enum Parsed {
     Blank,
     /// A comment or an error-frame explanation line.
     Annotation,
+    /// A `...` line: whoever pasted the log left frames out here.
+    Elision,
+    /// A notice candump printed (`Enabling Logfile '…'`, `Warning: …`) with no record in it.
+    Notice,
 }
 
 /// A `DROPCOUNT:` line: the capture socket lost frames.
@@ -291,23 +381,25 @@ pub enum Line {
     /// A blank line.
     Blank,
     /// A line that carries no frame but is expected in candump output: a `#` comment or a
-    /// tab-indented error-frame explanation of `candump -e`.
+    /// indented error-frame explanation of `candump -e`.
     Annotation,
+    /// A `...` line: frames were left out here.
+    Elision,
+    /// A notice candump printed, with no record in it.
+    Notice,
 }
 
 /// Why a line could not be read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
 pub enum ParseError {
-    /// The line has no `(timestamp)`: `candump` without `-t`/`-l`/`-L` cannot be timed.
-    #[error("no timestamp (record with candump -l, -L or -ta/-td/-tz)")]
-    NoTimestamp,
     /// The timestamp is not `(seconds.fraction)` or `(YYYY-MM-DD HH:MM:SS.fraction)`.
     #[error("bad timestamp")]
     BadTimestamp,
     /// Missing, empty or over-long (more than 15 bytes) interface name.
     #[error("bad interface name")]
     BadInterface,
-    /// The identifier is not 3 (standard) or 8 (extended) hex digits, or out of range.
+    /// The identifier is not 1..=8 hex digits, or out of range (standard ones above 0x7FF,
+    /// extended ones above 0x1FFFFFFF).
     #[error("bad identifier")]
     BadIdentifier,
     /// Data bytes are not hex pairs, or too many for the frame type.
@@ -336,6 +428,65 @@ pub enum ParseError {
 /// Longest line accepted (an FD text line with ASCII column is under 400 bytes).
 pub const MAX_LINE: usize = 1024;
 
+/// Splits a byte stream into lines, in any chunking, keeping at most [`MAX_LINE`] bytes of a
+/// line that straddles chunks: a longer one is handed on as too long (its first `MAX_LINE`
+/// bytes) and the splitter resynchronises at the next newline, so no input makes it buffer
+/// without bound.
+#[derive(Debug, Clone, Default)]
+pub struct LineSplitter {
+    carry: Vec<u8>,
+    too_long: bool,
+}
+
+impl LineSplitter {
+    /// Hand each complete line of `chunk` (without its newline) to `line`, with `true` when
+    /// the line was cut at [`MAX_LINE`] bytes; keep the unfinished end for the next chunk.
+    ///
+    /// A line wholly inside `chunk` is handed on whole, whatever its length: it is the
+    /// caller's memory, and [`parse_into`] rejects it as [`ParseError::TooLong`].
+    #[inline]
+    pub fn push(&mut self, mut chunk: &[u8], mut line: impl FnMut(&[u8], bool)) {
+        if !self.carry.is_empty() || self.too_long {
+            let Some(end) = memchr::memchr(b'\n', chunk) else {
+                self.extend_carry(chunk);
+                return;
+            };
+            self.extend_carry(&chunk[..end]);
+            line(&self.carry, self.too_long);
+            self.carry.clear();
+            self.too_long = false;
+            chunk = &chunk[end + 1..];
+        }
+        while let Some(end) = memchr::memchr(b'\n', chunk) {
+            line(&chunk[..end], false);
+            chunk = &chunk[end + 1..];
+        }
+        self.extend_carry(chunk);
+    }
+
+    /// Hand on the last line if the input did not end with a newline.
+    pub fn finish(&mut self, mut line: impl FnMut(&[u8], bool)) {
+        if !self.carry.is_empty() || self.too_long {
+            line(&self.carry, self.too_long);
+        }
+        self.carry.clear();
+        self.too_long = false;
+    }
+
+    fn extend_carry(&mut self, bytes: &[u8]) {
+        if self.too_long {
+            return;
+        }
+        if self.carry.len() + bytes.len() > MAX_LINE {
+            let room = MAX_LINE - self.carry.len();
+            self.carry.extend_from_slice(&bytes[..room]);
+            self.too_long = true;
+        } else {
+            self.carry.extend_from_slice(bytes);
+        }
+    }
+}
+
 /// Parses one line (without its newline; a trailing `\r` is ignored).
 ///
 /// # Errors
@@ -347,6 +498,8 @@ pub fn parse_line(line: &[u8]) -> Result<Line, ParseError> {
         Parsed::DropCount(drop) => Line::DropCount(drop),
         Parsed::Blank => Line::Blank,
         Parsed::Annotation => Line::Annotation,
+        Parsed::Elision => Line::Elision,
+        Parsed::Notice => Line::Notice,
     })
 }
 
@@ -382,22 +535,95 @@ fn parse_general(line: &[u8], record: &mut Record) -> Result<Parsed, ParseError>
         return Ok(Parsed::Annotation);
     }
     let mut cur = Cursor { s: line, i: 0 };
-    cur.skip_spaces();
-    match cur.peek() {
+    let indent = cur.skip_spaces();
+    let rest = cur.rest();
+    match rest.first() {
         None => return Ok(Parsed::Blank),
         Some(b'#') => return Ok(Parsed::Annotation),
-        Some(b'(') => {}
-        Some(b'D') if cur.rest().starts_with(b"DROPCOUNT:") => {
-            return parse_dropcount(cur.rest());
+        _ if rest.starts_with(b"//") => return Ok(Parsed::Annotation),
+        _ if rest.iter().all(|&b| b == b'.') => return Ok(Parsed::Elision),
+        Some(b'D') if rest.starts_with(b"DROPCOUNT:") => return parse_dropcount(rest),
+        _ => {}
+    }
+    if NOTICES.iter().any(|notice| rest.starts_with(notice)) {
+        return Ok(glued_record(rest, record).unwrap_or(Parsed::Notice));
+    }
+    if indent > 0 && ERROR_CLASSES.iter().any(|class| rest.starts_with(class)) {
+        // A `candump -e` explanation whose tab became spaces on the way.
+        return Ok(Parsed::Annotation);
+    }
+    if let Some(after) = line_number(rest) {
+        if after.first() == Some(&b'(') && fast_log_line(after, record).is_some() {
+            return Ok(Parsed::Frame);
         }
-        Some(_) => return Err(ParseError::NoTimestamp),
+        cur = Cursor { s: after, i: 0 };
     }
-    let (time_ns, time_kind) = parse_timestamp(&mut cur)?;
-    record.time_ns = time_ns;
-    record.time_kind = time_kind;
-    if cur.skip_spaces() == 0 {
-        return Err(ParseError::BadTimestamp);
+    if cur.peek() == Some(b'(') {
+        let (time_ns, time_kind) = parse_timestamp(&mut cur)?;
+        record.time_ns = time_ns;
+        record.time_kind = time_kind;
+        if cur.skip_spaces() == 0 {
+            return Err(ParseError::BadTimestamp);
+        }
+    } else {
+        record.time_ns = 0;
+        record.time_kind = TimeKind::None;
     }
+    parse_after_time(&mut cur, record)
+}
+
+/// Notices candump prints on its console; a record may follow on the same line.
+const NOTICES: [&[u8]; 4] = [
+    b"Enabling Logfile",
+    b"Disabled standard output",
+    b"Warning:",
+    b"WARNING:",
+];
+
+/// The error classes `candump -e` explains an error frame with (can-utils' `lib.c`).
+const ERROR_CLASSES: [&[u8]; 10] = [
+    b"tx-timeout",
+    b"lost-arbitration",
+    b"controller-problem",
+    b"protocol-violation",
+    b"transceiver-status",
+    b"no-acknowledgement-on-tx",
+    b"bus-off",
+    b"bus-error",
+    b"restarted-after-bus-off",
+    b"error-counter-tx-rx",
+];
+
+/// A record glued to the end of a notice (`Warning: …!(1566568538.151984) vcan0 123#…`).
+fn glued_record(notice: &[u8], record: &mut Record) -> Option<Parsed> {
+    let at = notice
+        .windows(2)
+        .position(|w| w[0] == b'(' && w[1].is_ascii_digit())?;
+    match parse_general(&notice[at..], record) {
+        Ok(Parsed::Frame) => Some(Parsed::Frame),
+        _ => None,
+    }
+}
+
+/// The rest of a line that starts with a line number (`12 `, `12: `), or `None`.
+fn line_number(s: &[u8]) -> Option<&[u8]> {
+    let digits = s.iter().take_while(|b| b.is_ascii_digit()).count();
+    if digits == 0 || digits > 12 {
+        return None;
+    }
+    let mut i = digits;
+    if s.get(i) == Some(&b':') {
+        i += 1;
+    }
+    let spaces = s[i..]
+        .iter()
+        .take_while(|&&b| b == b' ' || b == b'\t')
+        .count();
+    (spaces > 0 && i + spaces < s.len()).then(|| &s[i + spaces..])
+}
+
+/// The interface and the frame, in log or text form; the cursor is on the interface name.
+fn parse_after_time(cur: &mut Cursor<'_>, record: &mut Record) -> Result<Parsed, ParseError> {
     let iface = cur.token();
     if iface.contains(&b'#') || !record.iface.set(iface) {
         return Err(ParseError::BadInterface);
@@ -422,7 +648,7 @@ fn parse_general(line: &[u8], record: &mut Record) -> Result<Parsed, ParseError>
         }
         direction
     } else {
-        parse_text_frame(token, &mut cur, &mut record.frame)?
+        parse_text_frame(token, cur, &mut record.frame)?
     };
     Ok(Parsed::Frame)
 }
@@ -720,15 +946,17 @@ fn days_from_civil(year: i64, month: i64, day: i64) -> i64 {
     era * 146_097 + day_of_era - 719_468
 }
 
-/// The identifier field: 3 hex digits standard, 8 hex digits extended or error.
+/// The identifier field: 1..=3 hex digits standard, 4..=8 extended; the error flag only in the
+/// 8-digit form candump writes.
 fn parse_id(s: &[u8]) -> Result<(u32, bool, bool), ParseError> {
     let value = parse_hex_u32(s).ok_or(ParseError::BadIdentifier)?;
     match s.len() {
-        3 if value <= SFF_MASK => Ok((value, false, false)),
+        1..=3 if value <= SFF_MASK => Ok((value, false, false)),
         8 if value & !(ERR_FLAG | EFF_MASK) == 0 => {
             let error = value & ERR_FLAG != 0;
             Ok((value & EFF_MASK, true, error))
         }
+        4..=7 => Ok((value, true, false)),
         _ => Err(ParseError::BadIdentifier),
     }
 }
@@ -1122,7 +1350,11 @@ mod test {
     #[test]
     fn log_rejections() {
         assert_eq!(
-            error("(1700000000.000001) vcan0 12#11"),
+            error("(1700000000.000001) vcan0 123456789#11"),
+            ParseError::BadIdentifier
+        );
+        assert_eq!(
+            error("(1700000000.000001) vcan0 #11"),
             ParseError::BadIdentifier
         );
         assert_eq!(
@@ -1179,9 +1411,81 @@ mod test {
             ParseError::BadInterface
         );
         assert_eq!(error("(1700000000.123456) vcan0"), ParseError::BadFrame);
-        assert_eq!(error("vcan0 123#11"), ParseError::NoTimestamp);
-        assert_eq!(error("  vcan0  123   [1]  11"), ParseError::NoTimestamp);
+        assert_eq!(error("this is not a candump log"), ParseError::BadFrame);
         assert_eq!(error(&"x".repeat(MAX_LINE + 1)), ParseError::TooLong);
+    }
+
+    #[test]
+    fn identifier_widths() {
+        let id = |line: &str| {
+            let r = frame(line);
+            (r.frame.id, r.frame.extended)
+        };
+        assert_eq!(id("(1700000000.000001) vcan0 12#11"), (0x12, false));
+        assert_eq!(id("(1700000000.000001) vcan0 7#"), (0x7, false));
+        assert_eq!(id("(1469439874.299591) can1 080080#"), (0x08_0080, true));
+        assert_eq!(id("(1469439874.299654) can1 053701#7F"), (0x05_3701, true));
+        let r = frame("(1469439874.299654) can0 053701#R4");
+        assert_eq!((r.frame.kind, r.frame.len), (FrameKind::Remote, 4));
+    }
+
+    #[test]
+    fn console_without_timestamps() {
+        let r = frame("  can0  70A   [1]  00");
+        assert_eq!((r.time_ns, r.time_kind), (0, TimeKind::None));
+        assert_eq!((r.iface.as_bytes(), r.frame.id), (&b"can0"[..], 0x70A));
+        assert_eq!(r.frame.payload(), &[0]);
+        let r = frame("  can0  60A   [4]  40 00 14 00");
+        assert_eq!(r.frame.payload(), &[0x40, 0, 0x14, 0]);
+        let r = frame("  can0  TX - -  602   [8]  40 71 60 00 00 00 00 00");
+        assert_eq!(r.direction, Some(Direction::Transmitted));
+        assert_eq!((r.frame.id, r.frame.len), (0x602, 8));
+        let r = frame("  can0  TX - -  080   [0] ");
+        assert_eq!(
+            (r.frame.id, r.frame.len, r.time_kind),
+            (0x80, 0, TimeKind::None)
+        );
+        let r = frame("  can0  20000004   [8]  00 0C 00 00 00 00 00 00   ERRORFRAME");
+        assert_eq!(r.frame.kind, FrameKind::Error);
+        let r = frame("vcan0 123#11");
+        assert_eq!((r.frame.id, r.time_kind), (0x123, TimeKind::None));
+        let r = frame(&("  can1  123  [32]  ".to_owned() + &["AB"; 32].join(" ")));
+        assert_eq!((r.frame.kind, r.frame.len), (FrameKind::Fd, 32));
+    }
+
+    #[test]
+    fn line_numbers_comments_elisions_notices() {
+        let r = frame("1 (1612543138.000000) vcan0 0CF00400#0041FF20481400F0");
+        assert_eq!((r.frame.id, r.frame.extended), (0x0CF0_0400, true));
+        assert_eq!(r.time_ns, 1_612_543_138_000_000_000);
+        let r = frame("  12:  can0  181   [6]  37 06 00 00 00 00");
+        assert_eq!((r.frame.id, r.time_kind), (0x181, TimeKind::None));
+        let r = frame("7 (000.010000)  can0  080   [1]  01");
+        assert_eq!((r.time_ns, r.time_kind), (10_000_000, TimeKind::Relative));
+        assert_eq!(parse_line(b"// the drive boots"), Ok(Line::Annotation));
+        assert_eq!(parse_line(b"   # indented comment"), Ok(Line::Annotation));
+        assert_eq!(parse_line(b"..."), Ok(Line::Elision));
+        assert_eq!(parse_line(b"  .....  "), Ok(Line::Elision));
+        assert_eq!(
+            parse_line(b"Enabling Logfile 'candump-2019-08-23_095535.log'"),
+            Ok(Line::Notice)
+        );
+        let r = frame(
+            "Warning: console output active while logging!(1566568538.151984) vcan0 123#8899AABBCCDDEEFF",
+        );
+        assert_eq!((r.frame.id, r.frame.len), (0x123, 8));
+        assert_eq!(r.time_ns, 1_566_568_538_151_984_000);
+        assert_eq!(
+            parse_line(b"Warning: console output active while logging!"),
+            Ok(Line::Notice)
+        );
+        assert_eq!(
+            parse_line(b"        controller-problem{rx-error-warning}"),
+            Ok(Line::Annotation)
+        );
+        assert_eq!(parse_line(b"        bus-off"), Ok(Line::Annotation));
+        // A number alone is not a line number with a record after it.
+        assert_eq!(error("12"), ParseError::BadFrame);
     }
 
     #[test]
@@ -1370,6 +1674,7 @@ mod test {
                         || line.contains("#R")
                         || line.contains('.') && line.matches('.').count() > 1
                         || line.contains('_')
+                        || line.contains(" 12#")
                         || line.contains('\t'),
                     "{line}: declined a plain line the general parser accepts"
                 ),
@@ -1394,6 +1699,38 @@ mod test {
                 Some(n),
                 "{text}"
             );
+        }
+    }
+
+    #[test]
+    fn splitter_caps_lines_and_resyncs() {
+        let mut text = b"a\n".to_vec();
+        text.extend(std::iter::repeat_n(b'x', 3 * MAX_LINE));
+        text.extend_from_slice(b"\nb\nc");
+        for chunk in [1, 7, MAX_LINE - 1, MAX_LINE + 1, text.len()] {
+            let mut splitter = LineSplitter::default();
+            let mut lines: Vec<(Vec<u8>, bool)> = Vec::new();
+            for piece in text.chunks(chunk) {
+                splitter.push(piece, |l, long| lines.push((l.to_vec(), long)));
+                assert!(splitter.carry.len() <= MAX_LINE, "chunk {chunk}");
+            }
+            splitter.finish(|l, long| lines.push((l.to_vec(), long)));
+            let lengths: Vec<(usize, bool)> = lines.iter().map(|(l, t)| (l.len(), *t)).collect();
+            if chunk == text.len() {
+                // One chunk: the long line is the caller's memory, handed on whole.
+                assert_eq!(
+                    lengths,
+                    [(1, false), (3 * MAX_LINE, false), (1, false), (1, false)]
+                );
+            } else {
+                assert_eq!(
+                    lengths,
+                    [(1, false), (MAX_LINE, true), (1, false), (1, false)],
+                    "chunk {chunk}"
+                );
+            }
+            assert_eq!(lines[2].0, b"b");
+            assert_eq!(lines[3].0, b"c");
         }
     }
 

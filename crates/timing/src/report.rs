@@ -36,6 +36,9 @@ pub struct InputReport {
     /// Comments and error-frame explanation lines.
     pub annotations: u64,
     pub malformed: u64,
+    /// Frames without a timestamp (console output of plain `candump`), which cannot be timed.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub untimed_frames: u64,
     /// The first malformed lines.
     pub malformed_examples: Vec<Malformed>,
     pub capture_loss: CaptureLoss,
@@ -44,6 +47,13 @@ pub struct InputReport {
     pub first_s: Option<f64>,
     pub last_s: Option<f64>,
     pub duration_s: Option<f64>,
+}
+
+/// What a timing analysis needs that a log without timestamps does not have.
+pub const UNTIMED: &str = "timing analysis needs candump -l, -L or -t (-ta, -td, -tz, -tA)";
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// A line that could not be read.
@@ -213,6 +223,13 @@ impl Report {
             i.timestamps,
             opt(i.duration_s, 3)
         );
+        if i.untimed_frames > 0 {
+            let _ = writeln!(
+                out,
+                "  {} frames without a timestamp skipped: {UNTIMED}",
+                i.untimed_frames
+            );
+        }
         for m in &i.malformed_examples {
             let _ = writeln!(out, "  line {}: {}: {}", m.line, m.reason, m.text);
         }
