@@ -183,6 +183,8 @@ pub struct Decoder {
     line_no: u64,
     stats: Stats,
     units: Units,
+    /// The record each line is parsed into (kept: the parser only writes what a line sets).
+    record: Record,
 }
 
 /// SI units of the catalogue's signals.
@@ -235,6 +237,7 @@ impl Decoder {
             line_no: 0,
             stats: Stats::default(),
             units,
+            record: Record::default(),
         }
     }
 
@@ -280,7 +283,7 @@ impl Decoder {
     pub fn push_line(&mut self, line: &[u8]) -> Option<Event> {
         self.line_no += 1;
         self.stats.lines += 1;
-        let mut record = Record::default();
+        let mut record = self.record;
         match parse::parse_into(line, &mut record) {
             Ok(Parsed::Frame) => return self.decode(self.line_no, &record),
             Ok(Parsed::Blank) => self.stats.blank += 1,

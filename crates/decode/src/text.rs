@@ -23,18 +23,64 @@ pub(crate) fn write_time(out: &mut Vec<u8>, time: Time) {
         Time::Absolute(ns) | Time::Relative(ns) => ns,
     };
     let (seconds, fraction) = (ns / 1_000_000_000, ns % 1_000_000_000);
-    let _ = if fraction % 1000 == 0 {
-        write!(out, "({seconds}.{:06}) ", fraction / 1000)
+    out.push(b'(');
+    push_u64(out, seconds);
+    out.push(b'.');
+    if fraction % 1000 == 0 {
+        push_padded(out, fraction / 1000, 6);
     } else {
-        write!(out, "({seconds}.{fraction:09}) ")
-    };
+        push_padded(out, fraction, 9);
+    }
+    out.extend_from_slice(b") ");
+}
+
+/// Append `n` in decimal (the hot path formats several numbers per frame; `write!` costs
+/// several times more).
+fn push_u64(out: &mut Vec<u8>, mut n: u64) {
+    let mut digits = [0u8; 20];
+    let mut i = digits.len();
+    loop {
+        i -= 1;
+        digits[i] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    out.extend_from_slice(&digits[i..]);
+}
+
+/// Append `n` in decimal with at least `width` digits (zero-padded).
+fn push_padded(out: &mut Vec<u8>, n: u64, width: usize) {
+    let start = out.len();
+    push_u64(out, n);
+    let len = out.len() - start;
+    if len < width {
+        let pad = width - len;
+        out.splice(start..start, std::iter::repeat_n(b'0', pad));
+    }
+}
+
+/// Append the low `digits` hex digits of `n` (upper case).
+fn push_hex(out: &mut Vec<u8>, n: u32, digits: u32) {
+    for i in (0..digits).rev() {
+        out.push(HEX[((n >> (4 * i)) & 0xF) as usize]);
+    }
 }
 
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
 
 fn push_hex_byte(out: &mut Vec<u8>, b: u8) {
-    out.push(HEX[usize::from(b >> 4)]);
-    out.push(HEX[usize::from(b & 0xF)]);
+    out.extend_from_slice(&[HEX[usize::from(b >> 4)], HEX[usize::from(b & 0xF)]]);
+}
+
+/// Append a 16-bit word as `0x` and four lower-case hex digits, as `{:#06x}` does.
+fn push_word(out: &mut Vec<u8>, word: u16) {
+    const LOWER: &[u8; 16] = b"0123456789abcdef";
+    out.extend_from_slice(b"0x");
+    for shift in [12, 8, 4, 0] {
+        out.push(LOWER[usize::from((word >> shift) & 0xF)]);
+    }
 }
 
 /// A value with 6 decimals, by integer arithmetic (the hot path prints one per PDO).
@@ -145,7 +191,9 @@ pub fn register_bits(bits: u8) -> String {
         .filter(|(bit, _)| bits & bit != 0)
         .map(|(_, name)| *name)
         .collect();
-    if bits & 0x40 != 0 {
+    if bits == 0 {
+        "0x00".into()
+    } else if bits & 0x40 != 0 {
         format!("{bits:#04x} [{}, reserved bit 6]", names.join(", "))
     } else {
         format!("{bits:#04x} [{}]", names.join(", "))
@@ -356,7 +404,9 @@ fn write_signal(out: &mut Vec<u8>, signal: &Signal) {
 
 fn write_node(out: &mut Vec<u8>, node: Option<u8>) {
     if let Some(node) = node {
-        let _ = write!(out, "node {node} ");
+        out.extend_from_slice(b"node ");
+        push_u64(out, u64::from(node));
+        out.push(b' ');
     }
 }
 
@@ -371,10 +421,11 @@ pub fn write_meaning(out: &mut Vec<u8>, event: &Event) {
             };
         }
         Message::Sync { counter } => {
-            let _ = match counter {
-                Some(c) => write!(out, "SYNC counter {c}"),
-                None => write!(out, "SYNC"),
-            };
+            out.extend_from_slice(b"SYNC");
+            if let Some(c) = counter {
+                out.extend_from_slice(b" counter ");
+                push_u64(out, u64::from(*c));
+            }
         }
         Message::Emcy {
             code,
@@ -409,12 +460,14 @@ pub fn write_meaning(out: &mut Vec<u8>, event: &Event) {
         }
         Message::DriveStatus { statusword, signal } => {
             write_node(out, event.node);
-            let _ = write!(
-                out,
-                "drive TPDO1: statusword {:#06x} ({}), ",
-                statusword.0,
-                StateName(*statusword)
-            );
+            out.extend_from_slice(b"drive TPDO1: statusword ");
+            push_word(out, statusword.0);
+            out.extend_from_slice(b" (");
+            out.extend_from_slice(match statusword.state() {
+                Some(state) => state_str(state).as_bytes(),
+                None => b"no CiA 402 state",
+            });
+            out.extend_from_slice(b"), ");
             write_signal(out, signal);
         }
         Message::DriveCommand {
@@ -422,13 +475,14 @@ pub fn write_meaning(out: &mut Vec<u8>, event: &Event) {
             signal,
         } => {
             write_node(out, event.node);
-            let _ = write!(
-                out,
-                "drive RPDO1: controlword {:#06x} ({}{}), ",
-                controlword.0,
-                command_name(*controlword),
-                if controlword.halt() { ", halt" } else { "" }
-            );
+            out.extend_from_slice(b"drive RPDO1: controlword ");
+            push_word(out, controlword.0);
+            out.extend_from_slice(b" (");
+            out.extend_from_slice(command_name(*controlword).as_bytes());
+            if controlword.halt() {
+                out.extend_from_slice(b", halt");
+            }
+            out.extend_from_slice(b"), ");
             write_signal(out, signal);
         }
         Message::Pdo { what, signal } => {
@@ -460,15 +514,17 @@ pub fn write_meaning(out: &mut Vec<u8>, event: &Event) {
     }
 }
 
-/// A statusword's state name without allocating.
-struct StateName(Statusword);
-
-impl std::fmt::Display for StateName {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.0.state() {
-            Some(state) => std::fmt::Display::fmt(&state, f),
-            None => f.write_str("no CiA 402 state"),
-        }
+/// A CiA 402 state's name, as its `Display` writes it, without formatting machinery.
+fn state_str(state: State) -> &'static str {
+    match state {
+        State::NotReadyToSwitchOn => "not ready to switch on",
+        State::SwitchOnDisabled => "switch on disabled",
+        State::ReadyToSwitchOn => "ready to switch on",
+        State::SwitchedOn => "switched on",
+        State::OperationEnabled => "operation enabled",
+        State::QuickStopActive => "quick stop active",
+        State::FaultReactionActive => "fault reaction active",
+        State::Fault => "fault",
     }
 }
 
@@ -485,22 +541,20 @@ pub fn write_text(out: &mut Vec<u8>, event: &Event) {
     } else {
         id
     };
-    let _ = if frame.extended {
-        write!(out, "{id:08X}")
-    } else {
-        write!(out, "{id:03X}")
-    };
+    push_hex(out, id, if frame.extended { 8 } else { 3 });
     if let Some(direction) = event.direction {
         out.extend_from_slice(match direction {
             Direction::Received => b" RX",
             Direction::Transmitted => b" TX",
         });
     }
-    let _ = if frame.kind == FrameKind::Fd {
-        write!(out, "  [{:02}] ", frame.len)
+    out.extend_from_slice(b"  [");
+    if frame.kind == FrameKind::Fd {
+        push_padded(out, u64::from(frame.len), 2);
     } else {
-        write!(out, "  [{}] ", frame.len)
-    };
+        push_u64(out, u64::from(frame.len));
+    }
+    out.extend_from_slice(b"] ");
     let width = out.len() + 3 * 8;
     if frame.kind == FrameKind::Remote {
         out.extend_from_slice(b"remote");
@@ -684,5 +738,23 @@ mod test {
         );
         assert_eq!(error_code_name(ErrorCode(0x8110)), "CAN overrun (0x8110)");
         assert_eq!(register_bits(0x11), "0x11 [generic, communication]");
+        assert_eq!(register_bits(0), "0x00");
+        let mut out = Vec::new();
+        push_padded(&mut out, 42, 6);
+        push_word(&mut out, 0x0A3F);
+        push_hex(&mut out, 0x1FF, 3);
+        assert_eq!(out, b"0000420x0a3f1FF");
+        for state in [
+            State::NotReadyToSwitchOn,
+            State::SwitchOnDisabled,
+            State::ReadyToSwitchOn,
+            State::SwitchedOn,
+            State::OperationEnabled,
+            State::QuickStopActive,
+            State::FaultReactionActive,
+            State::Fault,
+        ] {
+            assert_eq!(state_str(state), state.to_string());
+        }
     }
 }
