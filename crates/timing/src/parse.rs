@@ -1734,6 +1734,27 @@ mod test {
         }
     }
 
+    proptest::proptest! {
+        /// Any bytes: a typed answer, never a panic; a record's lengths stay in bounds.
+        #[test]
+        fn any_line_parses_or_is_rejected(line in proptest::collection::vec(proptest::num::u8::ANY, 0..300)) {
+            if let Ok(Line::Frame(r)) = parse_line(&line) {
+                proptest::prop_assert!(r.frame.payload().len() <= 64);
+            }
+        }
+
+        /// Lines made of the pieces of every form, mixed: never a panic.
+        #[test]
+        fn mixed_forms(pieces in proptest::collection::vec(proptest::sample::select(vec![
+            "(1700000000.000001)", " ", "  ", "can0", "123#", "##1", "11", "[8]", "[08]", "TX",
+            "- -", "R", "...", "//", "#", "12", ":", "Warning:", "(", ")", "ERRORFRAME", "{E}",
+            "remote request", "\t", "DROPCOUNT:", "080080#", "7F",
+        ]), 0..12)) {
+            let line = pieces.concat();
+            let _ = parse_line(line.as_bytes());
+        }
+    }
+
     #[test]
     fn civil_dates() {
         assert_eq!(days_from_civil(1970, 1, 1), 0);
