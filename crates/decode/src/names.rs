@@ -40,7 +40,7 @@ impl ValueType {
             DataType::Unsigned32 => ValueType::Unsigned(32),
             DataType::Real32 => ValueType::Real32,
             DataType::VisibleString => ValueType::Text,
-            DataType::Unknown(_) => ValueType::Bytes,
+            DataType::OctetString | DataType::Domain | DataType::Unknown(_) => ValueType::Bytes,
         }
     }
 
