@@ -278,6 +278,7 @@ impl DriveNode {
         self.init_cia402();
         self.handle_events(core.events, out);
         self.refresh_process_values();
+        self.send_changed_tpdos(out);
     }
 
     /// Process one received frame at `now` (the time since the node's start it arrived).
@@ -290,6 +291,7 @@ impl DriveNode {
         out.frames.extend(core.frames);
         self.handle_events(core.events, out);
         self.refresh_process_values();
+        self.send_changed_tpdos(out);
     }
 
     /// Run the timers and the physics up to `now`.
@@ -297,6 +299,13 @@ impl DriveNode {
         self.advance(now, out);
         self.poll_slave(now, out);
         self.refresh_process_values();
+        self.send_changed_tpdos(out);
+    }
+
+    /// Send the transmit PDOs of type 255 whose values changed (the statusword of the vendor
+    /// factory mapping): a CiA 402 drive's event is a change of what it reports.
+    fn send_changed_tpdos<F: Frame>(&mut self, out: &mut Output<F>) {
+        out.frames.extend(self.slave.changed_tpdos::<F>());
     }
 
     fn poll_slave<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {

@@ -5,12 +5,13 @@
 //! | 0x1000 | device type | u32 | const | 0x0002_0192: CiA 402, servo drive |
 //! | 0x1001 | error register | u8 | ro | |
 //! | 0x1005 | COB-ID SYNC | u32 | rw | |
+//! | 0x1008 / 0x1009 / 0x100A | device name / hardware / software version | string | const | |
 //! | 0x1014 | COB-ID EMCY | u32 | ro | 0x080 + node |
-//! | 0x1016 | consumer heartbeat time | u32 ×2 | rw | sub 1: the controller |
+//! | 0x1016 | consumer heartbeat time | u32 ×2 | rw | 0 at power-on: the master enters itself |
 //! | 0x1017 | producer heartbeat time | u16 | rw | ms |
 //! | 0x1018 | identity | record | ro | |
 //! | 0x1200 | SDO server parameter | record | ro | |
-//! | 0x1400 / 0x1600 | RPDO1 communication / mapping | record | rw | mapping: pre-op only |
+//! | 0x1400 / 0x1600 | RPDO1 communication / mapping | record | rw | deadline (sub 5) 0 at power-on |
 //! | 0x1800, 0x1801 / 0x1A00, 0x1A01 | TPDO1, TPDO2 | record | rw | mapping: pre-op only |
 //! | 0x2000 | servo time constant T | f32 | rw | s, 1e−4..=10 |
 //! | 0x2001 | servo velocity gain K | f32 | rw | true gain over nominal, 0.01..=100 |
@@ -34,13 +35,22 @@
 //!
 //! Units (the catalogue's scaling): the cart in µm, µm/s, µm/s²; the rotary arm in µrad,
 //! µrad/s, µrad/s².
+//!
+//! The drive ships as real drives do: RPDO deadline monitoring and the heartbeat consumer
+//! are off until a master sets them. `drive.factory` picks the PDOs it ships with: the
+//! catalogue's (the table above, what `eds/drive.eds` describes), or a vendor-typical set
+//! ([`rig::DriveFactory::Vendor`]: RPDO1 controlword, RPDO2 0x1401/0x1601 target, TPDO1
+//! statusword on change, TPDO2 position and velocity actual on a 10 ms timer, no heartbeat).
 
 use protocol::catalogue::Catalogue;
+use protocol::catalogue::PdoSettings;
 use protocol::cia402::{ModeOfOperation, QuickStopOption, SupportedDriveModes};
+use protocol::id::CobId;
 use protocol::od::{self, ObjectAddr};
-use slave::heartbeat::ConsumerEntry;
-use slave::od::{Dictionary, Entry, EntryInfo, ObjectDictionary, OdError, Reset, Slot, Value};
-use slave::pdo::{self, Direction, PdoParams};
+use slave::od::{
+    Dictionary, Entry, EntryInfo, MappingEntry, ObjectDictionary, OdError, Reset, Slot, Value,
+};
+use slave::pdo::{self, Direction, PdoParams, transmission};
 use slave::{CommunicationConfig, Identity, insert_communication_objects};
 
 /// 0x1000 of the drive: CiA 402 (0x192) with "servo drive" (0x0002) as additional information.
@@ -60,12 +70,10 @@ pub struct DriveSetup {
     pub rotary: bool,
     /// Mode of operation at power-on.
     pub mode: ModeOfOperation,
-    /// Producer heartbeat time, ms.
+    /// The PDOs and heartbeat the drive has at power-on.
+    pub factory: rig::DriveFactory,
+    /// Producer heartbeat time at power-on, ms.
     pub heartbeat_period_ms: u16,
-    /// Consumer heartbeat time of the controller, ms.
-    pub heartbeat_timeout_ms: u16,
-    /// RPDO1 deadline (its event timer), ms.
-    pub rpdo_timeout_ms: u16,
     /// Max profile velocity, SI (m/s or rad/s).
     pub max_velocity: f64,
     /// Profile acceleration = deceleration, SI.
@@ -94,9 +102,11 @@ impl DriveSetup {
             catalogue,
             rotary,
             mode,
-            heartbeat_period_ms: catalogue.heartbeat.period_ms,
-            heartbeat_timeout_ms: catalogue.heartbeat.timeout_ms,
-            rpdo_timeout_ms: catalogue.drive_rpdo1.event_timer_ms,
+            factory: config.drive.factory,
+            heartbeat_period_ms: match config.drive.factory {
+                rig::DriveFactory::Catalogue => catalogue.heartbeat.period_ms,
+                rig::DriveFactory::Vendor => 0,
+            },
             max_velocity: if rotary {
                 // The arm's speed is bounded by the motor voltage, not by the drive.
                 100.0
@@ -153,6 +163,95 @@ pub fn to_units_u32(si: f64, per_unit: f64) -> u32 {
     }
 }
 
+/// The PDOs the drive ships with: direction, number, communication parameters, mapping.
+fn factory_pdos(setup: &DriveSetup) -> Vec<(Direction, u16, PdoParams, Vec<MappingEntry>)> {
+    let c = &setup.catalogue;
+    let node = c.nodes.drive;
+    let params = |cob_id: CobId, transmission_type, event_timer_ms| PdoParams {
+        cob_id,
+        valid: true,
+        transmission_type,
+        event_timer_ms,
+    };
+    match setup.factory {
+        rig::DriveFactory::Catalogue => {
+            let pdo = |direction, n, settings: PdoSettings, cob_id, event_timer_ms| {
+                let p = params(cob_id, settings.transmission_type, event_timer_ms);
+                (direction, n, p, settings.mapping.entries().to_vec())
+            };
+            vec![
+                // Deadline monitoring off until a master sets 0x1400:05.
+                pdo(
+                    Direction::Receive,
+                    1,
+                    c.drive_rpdo1,
+                    c.drive_rpdo1_cob_id(),
+                    0,
+                ),
+                pdo(
+                    Direction::Transmit,
+                    1,
+                    c.drive_tpdo1,
+                    c.drive_tpdo1_cob_id(),
+                    c.drive_tpdo1.event_timer_ms,
+                ),
+                pdo(
+                    Direction::Transmit,
+                    2,
+                    c.drive_tpdo2,
+                    c.drive_tpdo2_cob_id(),
+                    c.drive_tpdo2.event_timer_ms,
+                ),
+            ]
+        }
+        rig::DriveFactory::Vendor => {
+            let cob = |id: Option<CobId>| id.unwrap_or(CobId::emcy(node));
+            let target = if setup.rotary {
+                od::TARGET_VOLTAGE
+            } else {
+                od::TARGET_VELOCITY
+            };
+            let entry = |index: od::Index, bits| MappingEntry::new(index.var(), bits);
+            vec![
+                (
+                    Direction::Receive,
+                    1,
+                    params(cob(CobId::rpdo(1, node)), transmission::EVENT_PROFILE, 0),
+                    vec![entry(od::CONTROLWORD, 16)],
+                ),
+                (
+                    Direction::Receive,
+                    2,
+                    params(cob(CobId::rpdo(2, node)), transmission::EVENT_PROFILE, 0),
+                    vec![entry(target, 32)],
+                ),
+                (
+                    Direction::Transmit,
+                    1,
+                    params(cob(CobId::tpdo(1, node)), transmission::EVENT_PROFILE, 0),
+                    vec![entry(od::STATUSWORD, 16)],
+                ),
+                (
+                    Direction::Transmit,
+                    2,
+                    params(
+                        cob(CobId::tpdo(2, node)),
+                        transmission::EVENT_MANUFACTURER,
+                        VENDOR_TPDO2_TIMER_MS,
+                    ),
+                    vec![
+                        entry(od::POSITION_ACTUAL, 32),
+                        entry(od::VELOCITY_ACTUAL, 32),
+                    ],
+                ),
+            ]
+        }
+    }
+}
+
+/// The event timer of the vendor profile's TPDO2 (position and velocity actual), ms.
+pub const VENDOR_TPDO2_TIMER_MS: u16 = 10;
+
 /// The drive's dictionary: a table plus the checks a table cannot express.
 ///
 /// 0x6060 accepts only the supported modes (others abort with 0x0609_0030, value range).
@@ -188,48 +287,17 @@ impl DriveDictionary {
                     product_code: PRODUCT_CODE,
                     revision: 1,
                     serial: u32::from(c.nodes.drive.get()),
+                    device_name: protocol::devices::DRIVE_NAME,
+                    hardware_version: protocol::devices::HARDWARE_VERSION,
+                    software_version: protocol::devices::SOFTWARE_VERSION,
                 },
                 heartbeat_period_ms: setup.heartbeat_period_ms,
-                consumers: vec![ConsumerEntry {
-                    node: c.nodes.master,
-                    timeout_ms: setup.heartbeat_timeout_ms,
-                }],
+                consumers: Vec::new(),
                 consumer_slots: 2,
             },
         );
-        let pdos = [
-            (Direction::Receive, 1, c.drive_rpdo1, c.drive_rpdo1_cob_id()),
-            (
-                Direction::Transmit,
-                1,
-                c.drive_tpdo1,
-                c.drive_tpdo1_cob_id(),
-            ),
-            (
-                Direction::Transmit,
-                2,
-                c.drive_tpdo2,
-                c.drive_tpdo2_cob_id(),
-            ),
-        ];
-        for (direction, n, settings, cob_id) in pdos {
-            let event_timer_ms = if direction == Direction::Receive {
-                setup.rpdo_timeout_ms
-            } else {
-                settings.event_timer_ms
-            };
-            pdo::insert(
-                &mut table,
-                direction,
-                n,
-                PdoParams {
-                    cob_id,
-                    valid: true,
-                    transmission_type: settings.transmission_type,
-                    event_timer_ms,
-                },
-                settings.mapping.entries(),
-            );
+        for (direction, n, params, mapping) in factory_pdos(setup) {
+            pdo::insert(&mut table, direction, n, params, &mapping);
         }
         let velocity_unit = setup.velocity_per_unit();
         let supported = setup.supported_modes();
@@ -344,6 +412,14 @@ impl ObjectDictionary for DriveDictionary {
         self.table.read(addr)
     }
 
+    fn read_bytes(&self, addr: ObjectAddr) -> Result<&[u8], OdError> {
+        self.table.read_bytes(addr)
+    }
+
+    fn write_bytes(&mut self, addr: ObjectAddr, bytes: &[u8]) -> Result<(), OdError> {
+        self.table.write_bytes(addr, bytes)
+    }
+
     fn write(&mut self, addr: ObjectAddr, value: Value) -> Result<(), OdError> {
         if addr == od::MODES_OF_OPERATION.var() {
             if let Value::I8(raw) = value {
@@ -378,10 +454,15 @@ mod test {
         let get = |index: u16, sub: u8| od.table().get(ObjectAddr::new(index, sub));
         assert_eq!(get(0x1000, 0), Some(Value::U32(0x0002_0192)));
         assert_eq!(get(0x1017, 0), Some(Value::U16(100)));
-        // Consumer: the controller (node 127) with the configured timeout.
-        assert_eq!(get(0x1016, 1), Some(Value::U32(127 << 16 | 350)));
+        // Shipped as real drives are: no heartbeat consumer, no RPDO deadline.
+        assert_eq!(get(0x1016, 1), Some(Value::U32(0)));
+        assert_eq!(get(0x1016, 2), Some(Value::U32(0)));
         assert_eq!(get(0x1400, 1), Some(Value::U32(0x201)));
-        assert_eq!(get(0x1400, 5), Some(Value::U16(30)));
+        assert_eq!(get(0x1400, 5), Some(Value::U16(0)));
+        assert_eq!(
+            od.table().get_bytes(ObjectAddr::new(0x1008, 0)),
+            Some(&b"pendulum-can drive emulator"[..])
+        );
         assert_eq!(get(0x1600, 0), Some(Value::U8(2)));
         assert_eq!(get(0x1600, 1), Some(Value::U32(0x6040_0010)));
         assert_eq!(get(0x1600, 2), Some(Value::U32(0x60FF_0020)));
@@ -392,6 +473,34 @@ mod test {
         assert_eq!(get(0x607F, 0), Some(Value::U32(3_000_000)));
         assert_eq!(get(0x6085, 0), Some(Value::U32(20_000_000)));
         assert_eq!(get(0x6502, 0), Some(Value::U32(0x0000_0104)));
+    }
+
+    #[test]
+    fn vendor_factory_mapping() {
+        let mut config = rig::Config::default();
+        config.drive.factory = rig::DriveFactory::Vendor;
+        let od = DriveDictionary::new(&DriveSetup::from_config(&config));
+        let get = |index: u16, sub: u8| od.table().get(ObjectAddr::new(index, sub));
+        let record = |index: u16| -> Vec<u32> {
+            (0..=8)
+                .filter_map(|sub| get(index, sub).map(Value::raw))
+                .collect()
+        };
+        // Communication: COB-ID, transmission type, event timer.
+        assert_eq!(record(0x1400), [5, 0x201, 255, 0]);
+        assert_eq!(record(0x1401), [5, 0x301, 255, 0]);
+        assert_eq!(record(0x1800), [5, 0x4000_0181, 255, 0]);
+        assert_eq!(record(0x1801), [5, 0x4000_0281, 254, 10]);
+        // Mappings: count, then the entries (unused ones 0).
+        assert_eq!(record(0x1600), [1, 0x6040_0010, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(record(0x1601), [1, 0x60FF_0020, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(record(0x1A00), [1, 0x6041_0010, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(
+            record(0x1A01),
+            [2, 0x6064_0020, 0x606C_0020, 0, 0, 0, 0, 0, 0]
+        );
+        assert_eq!(get(0x1017, 0), Some(Value::U16(0)), "no heartbeat");
+        assert_eq!(get(0x1016, 1), Some(Value::U32(0)));
     }
 
     #[test]

@@ -128,6 +128,18 @@ async fn boot_and_enable(rig: &mut Rig) -> u32 {
         .expect(Duration::from_millis(5), |f| id_of(f) == 0x701)
         .await;
     assert_eq!(boot.frame.data(), &[0x00], "boot-up message");
+    // As our master does: the RPDO deadline (30 ms) and our heartbeat in the consumer (node
+    // 127, 350 ms), which the drive ships without.
+    for request in [
+        [0x2B, 0x00, 0x14, 0x05, 30, 0, 0, 0],
+        [0x23, 0x16, 0x10, 0x01, 0x5E, 0x01, 0x7F, 0x00],
+    ] {
+        rig.send(0x601, &request).await;
+        let answer = rig
+            .expect(Duration::from_millis(5), |f| id_of(f) == 0x581)
+            .await;
+        assert_eq!(answer.frame.data()[0], 0x60, "{request:02x?} acknowledged");
+    }
     rig.send(0x000, &[0x01, 0x01]).await;
     let mut k = 1;
     for cw in [0x0006, 0x0007, 0x000F] {

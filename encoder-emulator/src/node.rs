@@ -102,6 +102,13 @@ pub fn dictionary(encoder: &EncoderSetup, heartbeat_period_ms: u16) -> Dictionar
                 product_code: PRODUCT_CODE,
                 revision: 1,
                 serial: u32::from(encoder.node.get()),
+                device_name: if encoder.scale.is_rotary() {
+                    protocol::devices::ROTARY_ENCODER_NAME
+                } else {
+                    protocol::devices::LINEAR_ENCODER_NAME
+                },
+                hardware_version: protocol::devices::HARDWARE_VERSION,
+                software_version: protocol::devices::SOFTWARE_VERSION,
             },
             heartbeat_period_ms,
             consumers: Vec::new(),

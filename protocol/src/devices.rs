@@ -7,6 +7,17 @@
 
 use crate::od::{self, Access, DataType, Index, ObjectAddr};
 
+/// 0x1008 of the emulated drive (the `ProductName` of `eds/drive.eds`).
+pub const DRIVE_NAME: &str = "pendulum-can drive emulator";
+/// 0x1008 of the emulated rotary (pendulum, arm) encoder.
+pub const ROTARY_ENCODER_NAME: &str = "pendulum-can rotary encoder emulator";
+/// 0x1008 of the emulated linear (cart) encoder.
+pub const LINEAR_ENCODER_NAME: &str = "pendulum-can linear encoder emulator";
+/// 0x1009 of every emulated device (0x1018 sub 3, the revision, is 1).
+pub const HARDWARE_VERSION: &str = "emulated rev 1";
+/// 0x100A of every emulated device: the project and its version.
+pub const SOFTWARE_VERSION: &str = concat!("pendulum-can ", env!("CARGO_PKG_VERSION"));
+
 /// One object dictionary entry of a device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ObjectDescription {
@@ -87,6 +98,27 @@ macro_rules! communication_objects {
             var(od::DEVICE_TYPE, "Device type", U32, Const, false),
             var(od::ERROR_REGISTER, "Error register", U8, Ro, true),
             var(od::COB_ID_SYNC, "COB-ID SYNC message", U32, Rw, false),
+            var(
+                od::DEVICE_NAME,
+                "Manufacturer device name",
+                DataType::VisibleString,
+                Const,
+                false,
+            ),
+            var(
+                od::HARDWARE_VERSION,
+                "Manufacturer hardware version",
+                DataType::VisibleString,
+                Const,
+                false,
+            ),
+            var(
+                od::SOFTWARE_VERSION,
+                "Manufacturer software version",
+                DataType::VisibleString,
+                Const,
+                false,
+            ),
             var(od::COB_ID_EMCY, "COB-ID EMCY", U32, Ro, false),
             highest(od::CONSUMER_HEARTBEAT_TIME),
             sub(
@@ -154,7 +186,7 @@ macro_rules! pdo_objects {
     };
 }
 
-const COMMUNICATION: [ObjectDescription; 16] = communication_objects!();
+const COMMUNICATION: [ObjectDescription; 19] = communication_objects!();
 const RPDO1: [ObjectDescription; 13] =
     pdo_objects!(od::RPDO1_COMMUNICATION, od::RPDO1_MAPPING, "RPDO1");
 const TPDO1: [ObjectDescription; 13] =
@@ -297,11 +329,11 @@ const fn concat<const N: usize>(parts: &[&[ObjectDescription]]) -> [ObjectDescri
     out
 }
 
-const DRIVE_LEN: usize = 16 + 13 * 3 + 19;
+const DRIVE_LEN: usize = 19 + 13 * 3 + 19;
 const DRIVE_TABLE: [ObjectDescription; DRIVE_LEN] =
     concat(&[&COMMUNICATION, &RPDO1, &TPDO1, &TPDO2, &DRIVE_PROFILE]);
 
-const ENCODER_LEN: usize = 16 + 13 + 6;
+const ENCODER_LEN: usize = 19 + 13 + 6;
 const ROTARY_TABLE: [ObjectDescription; ENCODER_LEN] =
     concat(&[&COMMUNICATION, &TPDO1, &ENCODER_PROFILE_ROTARY]);
 const LINEAR_TABLE: [ObjectDescription; ENCODER_LEN] =

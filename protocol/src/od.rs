@@ -236,6 +236,12 @@ pub const COB_ID_EMCY: Index = Index(0x1014);
 pub const CONSUMER_HEARTBEAT_TIME: Index = Index(0x1016);
 /// 0x1017 producer heartbeat time (u16, ms).
 pub const PRODUCER_HEARTBEAT_TIME: Index = Index(0x1017);
+/// 0x1008 manufacturer device name (VISIBLE_STRING).
+pub const DEVICE_NAME: Index = Index(0x1008);
+/// 0x1009 manufacturer hardware version (VISIBLE_STRING).
+pub const HARDWARE_VERSION: Index = Index(0x1009);
+/// 0x100A manufacturer software version (VISIBLE_STRING).
+pub const SOFTWARE_VERSION: Index = Index(0x100A);
 /// 0x1018 identity object (record: vendor ID, product code, revision, serial number).
 pub const IDENTITY: Index = Index(0x1018);
 /// 0x1200 SDO server parameter (record: sub 1 COB-ID client → server, sub 2 server → client).

@@ -527,7 +527,9 @@ fn check_entries(
         );
         // Every default parses as its type.
         let default = field("DefaultValue");
-        if d.data_type == DataType::Real32 {
+        if d.data_type == DataType::VisibleString {
+            assert!(default.is_ascii(), "{}: [{section}] {default:?}", eds.name);
+        } else if d.data_type == DataType::Real32 {
             let v: f32 = default
                 .parse()
                 .unwrap_or_else(|e| panic!("[{section}]: {e}"));
@@ -630,6 +632,31 @@ fn check_communication_defaults(eds: &Eds, c: &Catalogue, node: NodeId, device_t
     );
 }
 
+/// Check the manufacturer strings 0x1008..=0x100A: the product name, and the versions every
+/// emulated device reports.
+fn check_strings(eds: &Eds, name: &str) {
+    assert_eq!(
+        get(&eds.ini, "DeviceInfo", "ProductName"),
+        name,
+        "{}",
+        eds.name
+    );
+    for (index, text) in [
+        (od::DEVICE_NAME, name),
+        (od::HARDWARE_VERSION, devices::HARDWARE_VERSION),
+        (od::SOFTWARE_VERSION, devices::SOFTWARE_VERSION),
+    ] {
+        let section = section_name(index.var(), false);
+        assert_eq!(
+            get(&eds.ini, &section, "DefaultValue"),
+            text,
+            "{}: [{section}]",
+            eds.name
+        );
+        assert!(text.len() > 4, "{text:?} needs a segmented upload");
+    }
+}
+
 #[test]
 fn drive_eds_agrees_with_the_catalogue() {
     let eds = Eds::load("drive.eds");
@@ -640,12 +667,18 @@ fn drive_eds_agrees_with_the_catalogue() {
     check_communication_defaults(&eds, &c, node, 0x0002_0192);
     assert_eq!(parse_int(get(&eds.ini, "DeviceInfo", "NrOfRXPDO")), 1);
     assert_eq!(parse_int(get(&eds.ini, "DeviceInfo", "NrOfTXPDO")), 2);
+    // The drive ships with RPDO deadline monitoring off, as real drives do: the master writes
+    // the catalogue's deadline at boot.
+    let factory_rpdo1 = protocol::catalogue::PdoSettings {
+        event_timer_ms: 0,
+        ..c.drive_rpdo1
+    };
     check_pdo(
         &eds,
         node,
         od::RPDO1_COMMUNICATION,
         od::RPDO1_MAPPING,
-        &c.drive_rpdo1,
+        &factory_rpdo1,
         c.drive_rpdo1_cob_id(),
         false,
     );
@@ -667,10 +700,14 @@ fn drive_eds_agrees_with_the_catalogue() {
         c.drive_tpdo2_cob_id(),
         true,
     );
-    // The drive watches the controller's heartbeat (0x1016 sub 1: node << 16 | ms).
-    let consumer = eds.value(od::CONSUMER_HEARTBEAT_TIME.sub(1), true, node);
-    assert_eq!(consumer >> 16, i64::from(c.nodes.master.get()));
-    assert_eq!(consumer & 0xFFFF, i64::from(c.heartbeat.timeout_ms));
+    // No heartbeat consumer at power-on: the master enters itself in 0x1016 at boot.
+    for sub in [1, 2] {
+        assert_eq!(
+            eds.value(od::CONSUMER_HEARTBEAT_TIME.sub(sub), true, node),
+            0
+        );
+    }
+    check_strings(&eds, devices::DRIVE_NAME);
     assert_eq!(
         eds.value(od::SUPPORTED_DRIVE_MODES.var(), false, node),
         i64::from(protocol::cia402::SupportedDriveModes::CART_DRIVE.0)
@@ -738,6 +775,12 @@ fn encoder_eds_files_agree_with_the_catalogue() {
             resolution,
             "{file}: 0x6001"
         );
+        let name = if file == "encoder.eds" {
+            devices::ROTARY_ENCODER_NAME
+        } else {
+            devices::LINEAR_ENCODER_NAME
+        };
+        check_strings(&eds, name);
         assert_eq!(parse_int(get(&eds.ini, "DeviceInfo", "NrOfRXPDO")), 0);
         assert_eq!(parse_int(get(&eds.ini, "DeviceInfo", "NrOfTXPDO")), 1);
     }

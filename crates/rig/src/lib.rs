@@ -239,6 +239,21 @@ pub enum DriveMode {
     Voltage,
 }
 
+/// How the emulated drive leaves the factory: its PDOs and heartbeat at power-on, before a
+/// master configures it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriveFactory {
+    /// The catalogue's mapping (controlword + target in RPDO1, statusword + velocity actual in
+    /// TPDO1, position actual in TPDO2, all on SYNC) with RPDO deadline monitoring off.
+    #[default]
+    Catalogue,
+    /// A vendor-typical mapping: controlword alone in RPDO1, target in RPDO2, statusword alone
+    /// in TPDO1 sent on change (type 255), position and velocity actual in TPDO2 on a 10 ms
+    /// event timer (type 254), no heartbeat. A master must remap it to balance.
+    Vendor,
+}
+
 /// The emulated drive's non-idealities and its physics integration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -260,6 +275,8 @@ pub struct DriveConfig {
     pub quick_stop_decel_m_s2: f64,
     /// Profile acceleration and deceleration (0x6083/0x6084), in m/s².
     pub profile_accel_m_s2: f64,
+    /// The PDO mapping and heartbeat the drive has at power-on.
+    pub factory: DriveFactory,
 }
 
 impl Default for DriveConfig {
@@ -272,6 +289,7 @@ impl Default for DriveConfig {
             servo_gain_factor: 1.0,
             quick_stop_decel_m_s2: 20.0,
             profile_accel_m_s2: 1000.0,
+            factory: DriveFactory::Catalogue,
         }
     }
 }

@@ -2,8 +2,8 @@
 
 use protocol::id::{CobId, NodeId};
 use protocol::od::{
-    COB_ID_EMCY, COB_ID_SYNC, CONSUMER_HEARTBEAT_TIME, DEVICE_TYPE, ERROR_REGISTER, IDENTITY,
-    Index, PRODUCER_HEARTBEAT_TIME,
+    Access, COB_ID_EMCY, COB_ID_SYNC, CONSUMER_HEARTBEAT_TIME, DEVICE_NAME, DEVICE_TYPE,
+    ERROR_REGISTER, HARDWARE_VERSION, IDENTITY, Index, PRODUCER_HEARTBEAT_TIME, SOFTWARE_VERSION,
 };
 
 use crate::heartbeat::ConsumerEntry;
@@ -12,7 +12,8 @@ use crate::od::{Dictionary, Entry, Value};
 /// 0x1200: SDO server parameter (sub 1 COB-ID client → server, sub 2 server → client).
 pub const SDO_SERVER_PARAMETER: Index = Index(0x1200);
 
-/// The identity object 0x1018 and the device type 0x1000.
+/// The identity object 0x1018, the device type 0x1000 and the manufacturer's strings
+/// 0x1008..=0x100A.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Identity {
     /// 0x1000: device profile number in the low 16 bits, additional information above.
@@ -25,6 +26,12 @@ pub struct Identity {
     pub revision: u32,
     /// 0x1018 sub 4.
     pub serial: u32,
+    /// 0x1008 manufacturer device name (left out of the dictionary when empty).
+    pub device_name: &'static str,
+    /// 0x1009 manufacturer hardware version (left out when empty).
+    pub hardware_version: &'static str,
+    /// 0x100A manufacturer software version (left out when empty).
+    pub software_version: &'static str,
 }
 
 /// What [`insert_communication_objects`] writes.
@@ -42,7 +49,8 @@ pub struct CommunicationConfig {
     pub consumer_slots: u8,
 }
 
-/// Add 0x1000, 0x1001, 0x1005, 0x1014, 0x1016, 0x1017, 0x1018 and 0x1200 to a dictionary.
+/// Add 0x1000, 0x1001, 0x1005, the strings 0x1008..=0x100A, 0x1014, 0x1016, 0x1017, 0x1018
+/// and 0x1200 to a dictionary.
 pub fn insert_communication_objects(od: &mut Dictionary, config: &CommunicationConfig) {
     let node = config.node;
     od.insert(
@@ -77,6 +85,15 @@ pub fn insert_communication_objects(od: &mut Dictionary, config: &CommunicationC
         }),
     );
     let id = config.identity;
+    for (index, text) in [
+        (DEVICE_NAME, id.device_name),
+        (HARDWARE_VERSION, id.hardware_version),
+        (SOFTWARE_VERSION, id.software_version),
+    ] {
+        if !text.is_empty() {
+            od.insert(index.var(), Entry::visible_string(Access::Const, text));
+        }
+    }
     od.insert_record(
         IDENTITY,
         [
@@ -117,6 +134,7 @@ mod test {
                 identity: Identity {
                     device_type: 0x0001_0196,
                     vendor_id: 0x1234,
+                    device_name: "test node",
                     ..Identity::default()
                 },
                 heartbeat_period_ms: 100,
@@ -128,6 +146,12 @@ mod test {
             },
         );
         assert_eq!(od.get(DEVICE_TYPE.var()), Some(Value::U32(0x0001_0196)));
+        assert_eq!(od.get_bytes(DEVICE_NAME.var()), Some(&b"test node"[..]));
+        assert_eq!(
+            od.get_bytes(HARDWARE_VERSION.var()),
+            None,
+            "empty: left out"
+        );
         assert_eq!(od.get(ObjectAddr::new(0x1014, 0)), Some(Value::U32(0x82)));
         assert_eq!(od.get(ObjectAddr::new(0x1016, 0)), Some(Value::U8(2)));
         assert_eq!(

@@ -183,6 +183,10 @@ pub struct Slave<D> {
     tpdos: Vec<TpdoSchedule>,
     rpdos: Vec<RpdoMonitor>,
     params: ParamCache,
+    /// Some valid transmit PDO is of type 255 (sent on change, see [`Slave::changed_tpdos`]).
+    on_change: bool,
+    /// The payload each type-255 transmit PDO was last built with, by PDO number − 1.
+    last_payloads: RefCell<[Option<pdo::Payload>; MAX_PDOS as usize]>,
     /// The SDO server and its transfer in progress.
     sdo: sdo::Server,
     counters: Counters,
@@ -306,6 +310,8 @@ impl<D: ObjectDictionary> Slave<D> {
             tpdos,
             rpdos,
             params: ParamCache::default(),
+            on_change: false,
+            last_payloads: RefCell::new(Default::default()),
             sdo: sdo::Server::default(),
             counters: Counters::default(),
             deadline: Cell::new(None),
@@ -407,6 +413,8 @@ impl<D: ObjectDictionary> Slave<D> {
                     t.timer_ms = 0;
                     t.next_due = None;
                 }
+                // Entering operational is a change for every PDO sent on change.
+                *self.last_payloads.get_mut() = Default::default();
                 self.refresh_tpdo_timers(now);
             }
             if from == NmtState::Operational {
@@ -645,6 +653,11 @@ impl<D: ObjectDictionary> Slave<D> {
     }
 
     fn refresh_tpdo_timers(&mut self, now: Duration) {
+        self.on_change = self.tpdos.iter().any(|t| {
+            self.params
+                .get(&self.od, Direction::Transmit, t.pdo)
+                .is_ok_and(|p| p.valid && p.transmission_type == pdo::transmission::EVENT_PROFILE)
+        });
         for t in &mut self.tpdos {
             let timer_ms = self
                 .params
@@ -773,7 +786,57 @@ impl<D: ObjectDictionary> Slave<D> {
         }
         let mapping = self.params.mapping(&self.od, Direction::Transmit, n)?;
         let data = pdo::pack(&self.od, &mapping)?;
-        protocol::frame::fd(params.cob_id, &data).ok_or(OdError::PdoTooLong)
+        let frame = protocol::frame::fd(params.cob_id, &data).ok_or(OdError::PdoTooLong)?;
+        if params.transmission_type == pdo::transmission::EVENT_PROFILE {
+            let mut payloads = self.last_payloads.borrow_mut();
+            if let Some(last) = usize::from(n)
+                .checked_sub(1)
+                .and_then(|i| payloads.get_mut(i))
+            {
+                *last = Some(data);
+            }
+        }
+        Ok(frame)
+    }
+
+    /// Build the transmit PDOs of type 255 whose mapped values changed since each was last
+    /// built (or since the node entered operational): CiA 301's event-driven transmission,
+    /// the event being a change of the mapped values (e.g. the statusword of a CiA 402 drive).
+    /// Type 254 is sent by its event timer only. The application calls this after updating
+    /// its process values; without a type-255 PDO it costs nothing.
+    pub fn changed_tpdos<F: Frame>(&self) -> Vec<F> {
+        if !self.on_change || !self.state.pdo_allowed() {
+            return Vec::new();
+        }
+        let mut frames = Vec::new();
+        for t in &self.tpdos {
+            let Ok(params) = self.params.get(&self.od, Direction::Transmit, t.pdo) else {
+                continue;
+            };
+            if !params.valid || params.transmission_type != pdo::transmission::EVENT_PROFILE {
+                continue;
+            }
+            let Ok(data) = self
+                .params
+                .mapping(&self.od, Direction::Transmit, t.pdo)
+                .and_then(|mapping| pdo::pack(&self.od, &mapping))
+            else {
+                continue;
+            };
+            let i = usize::from(t.pdo) - 1;
+            if self
+                .last_payloads
+                .borrow()
+                .get(i)
+                .is_some_and(|last| last.as_ref() == Some(&data))
+            {
+                continue;
+            }
+            if let Ok(frame) = self.tpdo_frame(t.pdo) {
+                frames.push(frame);
+            }
+        }
+        frames
     }
 
     /// Build an EMCY frame for `code` and record it in the error register (0x1001).

@@ -23,9 +23,12 @@ pub mod transmission {
     pub const SYNC_ACYCLIC: u8 = 0;
     /// Highest cyclic synchronous type: sent every n-th SYNC for n in 1..=240.
     pub const SYNC_MAX: u8 = 240;
-    /// Event-driven, manufacturer-specific (sent by the event timer).
+    /// Event-driven, manufacturer-specific: sent by the event timer.
     pub const EVENT_MANUFACTURER: u8 = 254;
-    /// Event-driven, device-profile-specific (sent by the event timer).
+    /// Event-driven, device-profile-specific: sent by the event timer, and on a change of
+    /// its mapped values where the device asks ([`Slave::changed_tpdos`]).
+    ///
+    /// [`Slave::changed_tpdos`]: crate::Slave::changed_tpdos
     pub const EVENT_PROFILE: u8 = 255;
 }
 

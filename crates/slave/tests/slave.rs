@@ -46,6 +46,7 @@ fn dictionary() -> Dictionary {
                 product_code: 406,
                 revision: 1,
                 serial: 2,
+                ..Identity::default()
             },
             heartbeat_period_ms: 100,
             consumers: Vec::new(),

@@ -258,7 +258,10 @@ fn bench_in(state: State) -> Bench {
         bench.controlword(Controlword::quick_stop());
     }
     if state == State::Fault {
-        // The controller's heartbeat appears, then stops.
+        // The master enters itself as consumed (0x1016 is empty at power-on); its heartbeat
+        // appears, then stops.
+        let consumer = 127u32 << 16 | 350;
+        assert_eq!(bench.sdo_write(0x1016, 1, &consumer.to_le_bytes())[0], 0x60);
         bench.send(MASTER_HEARTBEAT, &[0x05]);
         bench.run_for(ms(400));
         // Acknowledge with a controlword whose bit 7 is low, so that the next reset is an edge.
@@ -442,6 +445,8 @@ fn rpdo_deadline_miss_sends_emcy_and_quick_stops() {
     let mut config = rig::Config::default();
     config.drive.mode = rig::DriveMode::ProfileVelocity;
     let mut bench = Bench::new(&config);
+    // The drive ships with monitoring off: the master sets the deadline, as ours does.
+    assert_eq!(bench.sdo_write(0x1400, 5, &30u16.to_le_bytes())[0], 0x60);
     bench.enable();
     bench.rpdo(0x000F, 500_000);
     bench.run_for(ms(25));
@@ -520,6 +525,9 @@ fn quick_stop_option_6_stays_and_re_enables() {
 #[test]
 fn lost_controller_heartbeat_faults_with_emcy_8130() {
     let mut bench = Bench::cart();
+    // No consumer at power-on: the master enters itself, as ours does.
+    let consumer = 127u32 << 16 | 350;
+    assert_eq!(bench.sdo_write(0x1016, 1, &consumer.to_le_bytes())[0], 0x60);
     bench.enable();
     for k in 0..5 {
         bench.send(MASTER_HEARTBEAT, &[0x05]);
@@ -965,4 +973,97 @@ mod properties {
             bench.run_for(ms(100));
         }
     }
+}
+
+#[test]
+fn ships_without_rpdo_deadline_or_heartbeat_consumer() {
+    // A master that enables the drive in profile velocity mode and sets 0x60FF by SDO, with
+    // no RPDO stream and no heartbeat: the drive stays enabled, as a real one does.
+    let mut config = rig::Config::default();
+    config.drive.mode = rig::DriveMode::ProfileVelocity;
+    let mut bench = Bench::new(&config);
+    bench.start();
+    for cw in [0x0006u16, 0x0007, 0x000F] {
+        assert_eq!(bench.sdo_write(0x6040, 0, &cw.to_le_bytes())[0], 0x60);
+    }
+    assert_eq!(
+        bench.sdo_write(0x60FF, 0, &10_000i32.to_le_bytes())[0],
+        0x60
+    );
+    let before = bench.now;
+    bench.run_for(ms(1000));
+    assert!(bench.sent_since(before, EMCY).is_empty());
+    assert_eq!(bench.node.state(), State::OperationEnabled);
+    assert!((bench.node.demand() - 0.01).abs() < 1e-12);
+}
+
+/// Read an object with the segmented-capable client machine.
+fn upload(bench: &mut Bench, index: u16) -> Vec<u8> {
+    use protocol::sdo::client::{ClientTransfer, Step};
+    let drive = protocol::NodeId::new(1).unwrap();
+    let mut transfer = ClientTransfer::upload(drive, protocol::od::ObjectAddr::new(index, 0));
+    let mut request = transfer.start();
+    loop {
+        let response = bench.sdo(request);
+        match transfer.on_response(&response) {
+            Step::Send(next) => request = next,
+            Step::Done(Some(value)) => return value,
+            other => panic!("{index:#06x}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn device_strings_read_back_by_segmented_upload() {
+    let mut bench = Bench::cart();
+    assert_eq!(upload(&mut bench, 0x1008), b"pendulum-can drive emulator");
+    assert_eq!(upload(&mut bench, 0x1009), b"emulated rev 1");
+    assert_eq!(
+        upload(&mut bench, 0x100A),
+        concat!("pendulum-can ", env!("CARGO_PKG_VERSION")).as_bytes()
+    );
+    // An expedited request for a longer string is answered with a segmented upload.
+    assert_eq!(
+        bench.sdo_read(0x1008, 0),
+        [0x41, 0x08, 0x10, 0x00, 27, 0, 0, 0]
+    );
+}
+
+#[test]
+fn vendor_factory_sends_the_statusword_on_change_and_the_actuals_on_a_timer() {
+    let mut config = rig::Config::default();
+    config.drive.factory = rig::DriveFactory::Vendor;
+    config.drive.mode = rig::DriveMode::ProfileVelocity;
+    let mut bench = Bench::new(&config);
+    bench.run_for(ms(1));
+    let before = bench.now;
+    bench.run_for(ms(500));
+    assert!(
+        bench.sent_since(before, HEARTBEAT).is_empty(),
+        "0x1017 = 0: the boot-up message only"
+    );
+    bench.start();
+    let started = bench.now;
+    // Entering operational sends the statusword once; nothing changes, nothing more.
+    bench.run_for(ms(100));
+    assert_eq!(bench.sent_since(started, TPDO1).len(), 1);
+    assert_eq!(bench.sent_since(started, TPDO1)[0].data(), &[0x40, 0x02]);
+    // TPDO2 every 10 ms, position and velocity actual; SYNC sends nothing.
+    let tpdo2 = bench.sent_since(started, TPDO2);
+    assert!((9..=11).contains(&tpdo2.len()), "{}", tpdo2.len());
+    assert_eq!(tpdo2[0].data().len(), 8);
+    assert!(bench.sync().is_empty());
+    // Controlword alone in RPDO1: each state change is one statusword frame.
+    let commanded = bench.now;
+    for cw in [0x0006u16, 0x0007, 0x000F] {
+        let answer = bench.send(RPDO1, &cw.to_le_bytes());
+        assert_eq!(answer.len(), 1, "{cw:#06x}");
+        assert_eq!(id_of(&answer[0]), TPDO1);
+    }
+    assert_eq!(bench.node.state(), State::OperationEnabled);
+    assert_eq!(bench.sent_since(commanded, TPDO1).len(), 3);
+    // The target in RPDO2.
+    bench.send(0x301, &20_000i32.to_le_bytes());
+    bench.run_for(ms(20));
+    assert!((bench.node.demand() - 0.02).abs() < 1e-12);
 }
