@@ -17,7 +17,7 @@ fn project(name: &str) -> Eds {
 #[test]
 fn drive_offers_the_velocity_mode_pdos() {
     let eds = project("drive.eds");
-    assert_eq!(eds.objects().count(), 33);
+    assert_eq!(eds.objects().count(), 36);
     assert_eq!(eds.device_info().vendor_number, Some(0xE7D));
     assert_eq!(
         (eds.device_info().nr_of_rxpdo, eds.device_info().nr_of_txpdo),
@@ -74,7 +74,7 @@ fn encoders_send_their_position() {
         ("linear-encoder.eds", DataType::Integer32),
     ] {
         let eds = project(name);
-        assert_eq!(eds.objects().count(), 16, "{name}");
+        assert_eq!(eds.objects().count(), 19, "{name}");
         let position = eds.entry(0x6004, 0).unwrap();
         assert_eq!(position.data_type, data_type, "{name}");
         assert!(
