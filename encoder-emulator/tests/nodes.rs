@@ -296,7 +296,10 @@ fn sdo_objects_and_aborts() {
         (2, download(0x6003, 0, &[1, 0]), 0x0607_0010),
         (2, download(0x6000, 0, &[0x04, 0x00]), 0x0609_0030),
         (2, download(0x1A00, 0, &[0]), 0x0800_0022),
-        (3, [0x21, 0x08, 0x10, 0x00, 10, 0, 0, 0], 0x0504_0001),
+        // The device name is a constant: a segmented download is refused at the initiate.
+        (3, [0x21, 0x08, 0x10, 0x00, 10, 0, 0, 0], 0x0601_0002),
+        // A block download is not implemented.
+        (3, [0xC6, 0x08, 0x10, 0x00, 10, 0, 0, 0], 0x0504_0001),
     ] {
         assert_eq!(
             abort_code(sdo(&mut emu, t, node, request)),

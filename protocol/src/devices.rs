@@ -440,7 +440,7 @@ mod test {
                 }
             }
         }
-        assert_eq!(DRIVE.len(), 74);
+        assert_eq!(DRIVE.len(), 77);
         assert!(find(DRIVE, od::SYNC_COUNTER_OVERFLOW.var()).is_none());
         assert_eq!(
             find(LINEAR_ENCODER, od::POSITION_VALUE.var()).map(|d| d.data_type),
