@@ -626,9 +626,7 @@ fn reconstruct(scaling: protocol::catalogue::EncoderScaling, counts: i32) -> f64
 fn swing_up_for(config: &rig::Config, sample_period_s: f64) -> SwingUp {
     let swing = match config.plant.kind {
         rig::PlantKind::Cart => SwingUp::cart(&config.plant.cart),
-        rig::PlantKind::Rotary => {
-            SwingUp::rotary(&plant::RotaryParams::from_config(&config.plant.rotary))
-        }
+        rig::PlantKind::Rotary => SwingUp::rotary(&config.plant.rotary.params()),
     };
     // The period was validated with the configuration; keep the default on the impossible error.
     swing

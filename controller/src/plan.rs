@@ -7,9 +7,10 @@
 
 use design::Plant;
 use nalgebra::{DMatrix, DVector};
+use plant::RotaryModel;
 use protocol::cia402::ModeOfOperation;
 use protocol::od::Index;
-use rig::{DriveMode, PlantKind, RotaryModel};
+use rig::{DriveMode, PlantKind};
 
 use crate::control::estimator::{Estimator, FiniteDifference, Kalman, Layout};
 use crate::control::law::{Gains, Law};
@@ -104,19 +105,13 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
     let ts = config.timing.sample_period_s;
     let (plant, layout, plant_name, default_q) = match config.plant.kind {
         PlantKind::Cart => {
-            let p = &config.plant.cart;
-            let plant = Plant::cart(design::CartParams {
-                length_m: p.length_m,
-                servo_time_constant_s: p.servo_time_constant_s,
-                servo_gain: p.servo_gain,
-                gravity: p.gravity_m_s2,
-            })?;
+            let plant = Plant::cart(config.plant.cart)?;
             (plant, Layout::CART, "cart", vec![1.0, 0.0, 1.0, 0.0])
         }
         PlantKind::Rotary => {
             let plant = match config.plant.rotary.model {
                 RotaryModel::Printed => Plant::rotary(),
-                RotaryModel::Physical => Plant::rotary_physical(design::RotaryParams::default())?,
+                RotaryModel::Physical => Plant::rotary_physical(config.plant.rotary.physical())?,
             };
             (plant, Layout::ROTARY, "rotary", vec![25.0, 25.0, 1.0, 1.0])
         }

@@ -165,11 +165,7 @@ struct ProcessInputs {
 impl DriveNode {
     /// A drive for a rig configuration, powered on but not yet booted.
     pub fn new(config: &rig::Config) -> DriveNode {
-        DriveNode::with_parts(
-            DriveSetup::from_config(config),
-            Simulator::from_config(config),
-            config,
-        )
+        DriveNode::with_parts(DriveSetup::from_config(config), config.simulator(), config)
     }
 
     /// A drive from an explicit setup and simulator; `config` gives the plant's nominal model.
@@ -381,7 +377,8 @@ impl DriveNode {
             let requested = self.requested_input();
             self.saturated = requested.abs() > self.input_limit;
             let input = requested.clamp(-self.input_limit, self.input_limit);
-            let report = self.sim.step(input);
+            // The motor turns the way it is wired: the rig's axis may point the other way.
+            let report = self.sim.step(self.setup.direction * input);
             self.input = input;
             self.after_step(report, out);
             if self.sim.steps() % self.publish_every == 0 {
@@ -425,7 +422,8 @@ impl DriveNode {
     fn effective_setpoint(&self) -> f64 {
         let halted = self.controlword.halt() && self.mode != ModeOfOperation::VendorVoltage;
         let mut sp = if halted { 0.0 } else { self.setpoint };
-        let x = self.sim.plant().position();
+        // The position along the motor's direction, the direction the setpoint moves it.
+        let x = self.setup.direction * self.sim.plant().position();
         let limit = self.travel_limit();
         if (x >= limit && sp > 0.0) || (x <= -limit && sp < 0.0) {
             sp = 0.0;
@@ -721,7 +719,7 @@ impl DriveNode {
                 p.servo_gain = nominal * k;
             }
             if let Some(b) = bias {
-                p.command_bias = b * velocity_unit / nominal;
+                cart.set_command_bias(b * velocity_unit / nominal);
             }
         }
     }
@@ -763,6 +761,8 @@ impl DriveNode {
         let statusword = self.statusword();
         let position_unit = self.setup.position_per_unit();
         let velocity_unit = self.setup.velocity_per_unit();
+        // The drive's own encoder counts the motor's way.
+        let direction = self.setup.direction;
         let mode = i8::from(self.mode);
         let volts_mv = to_units_i32(self.input, 1e-3);
         let od = self.slave.od_mut();
@@ -770,11 +770,14 @@ impl DriveNode {
         od.set(od::MODES_OF_OPERATION_DISPLAY.var(), Value::I8(mode));
         od.set(
             od::POSITION_ACTUAL.var(),
-            Value::I32(to_units_i32(position - self.origin, position_unit)),
+            Value::I32(to_units_i32(
+                direction * (position - self.origin),
+                position_unit,
+            )),
         );
         od.set(
             od::VELOCITY_ACTUAL.var(),
-            Value::I32(to_units_i32(velocity, velocity_unit)),
+            Value::I32(to_units_i32(direction * velocity, velocity_unit)),
         );
         od.set(od::VOLTAGE_ACTUAL.var(), Value::I32(volts_mv));
     }

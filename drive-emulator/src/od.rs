@@ -72,16 +72,18 @@ pub struct DriveSetup {
     pub profile_accel: f64,
     /// Quick stop deceleration, SI.
     pub quick_stop_decel: f64,
-    /// Servo time constant T, s.
+    /// True servo time constant T, s.
     pub servo_time_constant_s: f64,
-    /// Servo gain over nominal.
+    /// True servo gain over the model's (the nominal gain the drive converts demands with).
     pub servo_gain_factor: f64,
-    /// Velocity bias, m/s.
+    /// True offset of the velocity demand, m/s.
     pub velocity_bias_m_s: f64,
+    /// The motor's direction against the rig's axis, ±1 (`truth.drive_direction`).
+    pub direction: f64,
 }
 
 impl DriveSetup {
-    /// The setup of a rig configuration.
+    /// The setup of a rig configuration: the servo objects start at the emulated truth.
     pub fn from_config(config: &rig::Config) -> DriveSetup {
         let rotary = config.plant.kind == rig::PlantKind::Rotary;
         let mode = match config.drive.mode {
@@ -90,6 +92,8 @@ impl DriveSetup {
             rig::DriveMode::Voltage => ModeOfOperation::VendorVoltage,
         };
         let catalogue = config.catalogue;
+        let model = &config.plant.cart;
+        let truth = config.truth.cart.apply(model);
         DriveSetup {
             catalogue,
             rotary,
@@ -105,9 +109,10 @@ impl DriveSetup {
             },
             profile_accel: config.drive.profile_accel_m_s2,
             quick_stop_decel: config.drive.quick_stop_decel_m_s2,
-            servo_time_constant_s: config.plant.cart.servo_time_constant_s,
-            servo_gain_factor: config.drive.servo_gain_factor,
-            velocity_bias_m_s: config.drive.velocity_bias_m_s,
+            servo_time_constant_s: truth.servo_time_constant_s,
+            servo_gain_factor: truth.servo_gain / model.servo_gain,
+            velocity_bias_m_s: config.truth.cart.velocity_bias_m_s.unwrap_or(0.0),
+            direction: f64::from(config.truth.drive_direction),
         }
     }
 

@@ -59,7 +59,9 @@ impl Scale {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Counter {
     scale: Scale,
-    /// Count direction reversed (0x6000 bit 0, "code sequence").
+    /// How the encoder is mounted: +1 counts up as the coordinate rises, −1 down.
+    direction: f64,
+    /// Count direction reversed (0x6000 bit 0, "code sequence"), on top of the mounting.
     reversed: bool,
     /// The true coordinate at power-on (the first sample), SI units.
     origin: Option<f64>,
@@ -68,14 +70,22 @@ pub struct Counter {
 }
 
 impl Counter {
-    /// A counter that has not seen its power-on coordinate yet.
+    /// A counter that has not seen its power-on coordinate yet, counting up as the coordinate
+    /// rises.
     pub fn new(scale: Scale) -> Counter {
         Counter {
             scale,
+            direction: 1.0,
             reversed: false,
             origin: None,
             offset: 0,
         }
+    }
+
+    /// The same counter mounted the other way round when `direction` is negative.
+    pub fn mounted(mut self, direction: f64) -> Counter {
+        self.direction = if direction < 0.0 { -1.0 } else { 1.0 };
+        self
     }
 
     /// Return the scale.
@@ -117,7 +127,11 @@ impl Counter {
     /// the count is 0.
     pub fn raw_counts(&self, coordinate: f64, noise_counts: f64) -> i64 {
         let Some(origin) = self.origin else { return 0 };
-        let sign = if self.reversed { -1.0 } else { 1.0 };
+        let sign = if self.reversed {
+            -self.direction
+        } else {
+            self.direction
+        };
         let continuous = sign * (coordinate - origin) * self.scale.counts_per_unit() + noise_counts;
         if !continuous.is_finite() {
             return 0;
@@ -241,6 +255,19 @@ mod test {
         assert_eq!(c.position_value(0), 70);
         c.restart(Some(0.5));
         assert_eq!(c.position_value(c.raw_counts(0.5, 0.0)), 0);
+    }
+
+    #[test]
+    fn mounting_direction_and_code_sequence_combine() {
+        let mut c = Counter::new(LINEAR).mounted(-1.0);
+        c.power_on(0.0);
+        assert_eq!(c.raw_counts(0.001, 0.0), -100);
+        assert_eq!(c.raw_counts(-0.001, 0.0), 100);
+        // The code-sequence bit reverses the reversed mounting: counts rise again.
+        c.set_reversed(true);
+        assert_eq!(c.raw_counts(0.001, 0.0), 100);
+        let upright = counter(LINEAR, 0.0).mounted(1.0);
+        assert_eq!(upright.raw_counts(0.001, 0.0), 100);
     }
 
     #[test]

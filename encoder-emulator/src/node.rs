@@ -181,7 +181,7 @@ impl EncoderNode {
         EncoderNode {
             role: encoder.role,
             slave: Slave::new(encoder.node, dictionary(encoder, setup.heartbeat_period_ms)),
-            counter: Counter::new(encoder.scale),
+            counter: Counter::new(encoder.scale).mounted(encoder.direction),
             faults: FaultScript::new(encoder.role, &setup.faults),
             rng: ChaCha8Rng::seed_from_u64(setup.seed ^ role_salt),
             noise: (encoder.noise_counts > 0.0)

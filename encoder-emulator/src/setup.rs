@@ -35,6 +35,8 @@ pub struct EncoderSetup {
     pub tpdo_event_timer_ms: u16,
     /// Its measuring scale.
     pub scale: Scale,
+    /// How it is mounted: +1 counts up as the coordinate rises, −1 down (`[truth]`).
+    pub direction: f64,
     /// Gaussian noise, standard deviation in counts (0 = none).
     pub noise_counts: f64,
     /// The device type (0x1000).
@@ -62,7 +64,8 @@ pub struct Setup {
 
 impl Setup {
     /// Derive and check the encoder setup from `[catalogue]` (nodes, TPDO1s, scaling),
-    /// `[timing]` (heartbeat) and `[encoders]` (noise, latency, faults).
+    /// `[timing]` (heartbeat), `[encoders]` (noise, latency, faults) and `[truth]` (how the
+    /// encoders are mounted).
     ///
     /// # Errors
     /// A value out of range, named by its TOML key.
@@ -91,6 +94,10 @@ impl Setup {
         };
         let encoder = |role, node, cob, tpdo: &PdoSettings, scaling, noise_counts| {
             let scale = scale(scaling);
+            let direction = match role {
+                EncoderRole::Cart => config.truth.cart_encoder_direction,
+                EncoderRole::Pendulum => config.truth.pendulum_encoder_direction,
+            };
             EncoderSetup {
                 role,
                 node,
@@ -99,6 +106,7 @@ impl Setup {
                 tpdo_transmission_type: tpdo.transmission_type,
                 tpdo_event_timer_ms: tpdo.event_timer_ms,
                 scale,
+                direction: f64::from(direction),
                 noise_counts,
                 device_type: device_type(scale),
             }
@@ -218,6 +226,24 @@ mod test {
         let setup = Setup::from_config(&config).unwrap();
         assert!(setup.cart.scale.is_rotary());
         assert_eq!(setup.cart.device_type, 0x0004_0196);
+    }
+
+    #[test]
+    fn counting_directions_are_the_truths() {
+        let setup = Setup::from_config(&Config::default()).unwrap();
+        assert_eq!((setup.cart.direction, setup.pendulum.direction), (1.0, 1.0));
+        let config = Config::from_toml_str("[truth]\ncart_encoder_direction = -1\n").unwrap();
+        let setup = Setup::from_config(&config).unwrap();
+        assert_eq!(
+            (setup.cart.direction, setup.pendulum.direction),
+            (-1.0, 1.0)
+        );
+        let config = Config::from_toml_str("[truth]\npendulum_encoder_direction = -1\n").unwrap();
+        let setup = Setup::from_config(&config).unwrap();
+        assert_eq!(
+            (setup.cart.direction, setup.pendulum.direction),
+            (1.0, -1.0)
+        );
     }
 
     #[test]

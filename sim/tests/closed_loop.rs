@@ -142,8 +142,8 @@ fn rotary_plant_balances_with_the_project_dlqr_and_the_documents_k() {
 fn integral_action_removes_the_offset_of_a_servo_bias_and_gain_error() {
     let biased = |integral| {
         config(|c| {
-            c.drive.velocity_bias_m_s = 0.03;
-            c.drive.servo_gain_factor = 1.3;
+            c.truth.cart.velocity_bias_m_s = Some(0.03);
+            c.truth.cart.servo_gain = Some(1.3 * c.plant.cart.servo_gain);
             c.controller.integral = integral;
             c.scenario.duration_s = 15.0;
         })

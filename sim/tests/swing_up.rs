@@ -194,7 +194,7 @@ fn rotary_plant(params: RotaryParams, offset_rad: f64) -> Plant {
 }
 
 fn cart_swing() -> SwingUp {
-    SwingUp::cart(&rig::CartPlant::default())
+    SwingUp::cart(&CartParams::document_000())
 }
 
 fn rotary_swing() -> SwingUp {
@@ -206,7 +206,7 @@ fn assert_cart_acceptance(name: &str, o: &Outcome) {
     o.print(name);
     let at = o.balanced_at_s.unwrap_or(f64::INFINITY);
     assert!(at < DEADLINE_S, "{name}: not balanced within 10 s");
-    let rail = rig::CartPlant::default().rail_limit_m;
+    let rail = CartParams::document_000().rail_limit_m;
     assert!(
         !o.beyond_limit && o.peak_position < rail,
         "{name}: left the rail"
@@ -219,7 +219,7 @@ fn assert_rotary_acceptance(name: &str, o: &Outcome) {
     o.print(name);
     let at = o.balanced_at_s.unwrap_or(f64::INFINITY);
     assert!(at < DEADLINE_S, "{name}: not balanced within 10 s");
-    let limit = rig::RotaryPlant::default().arm_limit_rad;
+    let limit = plant::RotarySpec::default().arm_limit_rad;
     assert!(
         !o.beyond_limit && o.peak_position < limit,
         "{name}: arm limit"
@@ -353,6 +353,7 @@ fn both_swing_up_on_quantised_encoders_with_finite_differences() {
 #[test]
 fn cart_swing_up_tolerates_servo_gain_error_bias_and_pivot_friction() {
     let nominal = CartParams::document_000();
+    // (name, true parameters, true command offset in volt-equivalent)
     let cases = [
         (
             "servo gain ×1.3",
@@ -360,6 +361,7 @@ fn cart_swing_up_tolerates_servo_gain_error_bias_and_pivot_friction() {
                 servo_gain: 1.3,
                 ..nominal
             },
+            0.0,
         ),
         (
             "servo gain ×0.7",
@@ -367,24 +369,22 @@ fn cart_swing_up_tolerates_servo_gain_error_bias_and_pivot_friction() {
                 servo_gain: 0.7,
                 ..nominal
             },
+            0.0,
         ),
-        (
-            "velocity bias 30 mm/s",
-            CartParams {
-                command_bias: 0.03,
-                ..nominal
-            },
-        ),
+        ("velocity bias 30 mm/s", nominal, 0.03),
         (
             "pivot friction 0.2 /s",
             CartParams {
                 pivot_friction_per_s: 0.2,
                 ..nominal
             },
+            0.0,
         ),
     ];
-    for (name, params) in cases {
-        let o = run(cart_plant(params, 0.01), cart_swing(), CART_DLQR, IDEAL);
+    for (name, params, command_bias) in cases {
+        let plant =
+            CartPlant::new(params, [0.0, 0.0, PI + 0.01, 0.0]).with_command_bias(command_bias);
+        let o = run(Plant::Cart(plant), cart_swing(), CART_DLQR, IDEAL);
         o.print(&format!("cart, {name}"));
         let at = o.balanced_at_s.unwrap_or(f64::INFINITY);
         assert!(at < DEADLINE_S, "{name}: not balanced within 10 s");
@@ -399,17 +399,13 @@ fn cart_swing_up_tolerates_servo_gain_error_bias_and_pivot_friction() {
 
 #[test]
 fn cart_swing_up_of_a_rod_pendulum_configured_as_a_rod() {
-    let config = rig::CartPlant {
-        pendulum_model: rig::PendulumModel::Rod,
-        ..rig::CartPlant::default()
-    };
     let params = CartParams {
-        pendulum: PendulumModel::Rod,
+        pendulum_model: PendulumModel::Rod,
         ..CartParams::document_000()
     };
     let o = run(
         cart_plant(params, 0.01),
-        SwingUp::cart(&config),
+        SwingUp::cart(&params),
         CART_DLQR,
         IDEAL,
     );
@@ -471,7 +467,7 @@ fn project_dlqr(plant: &design::Plant, delayed: bool) -> Vec<f64> {
 
 #[test]
 fn both_swing_up_into_the_project_dlqr_and_its_delay_aware_twin() {
-    let cart_model = design::Plant::cart(design::CartParams::default())
+    let cart_model = design::Plant::cart(CartParams::document_000())
         .unwrap_or_else(|e| panic!("cart model: {e}"));
     let rotary_model = design::Plant::rotary();
     let cart_gain = project_dlqr(&cart_model, false);

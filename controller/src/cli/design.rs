@@ -8,7 +8,8 @@
 use std::process::ExitCode;
 
 use anyhow::anyhow;
-use design::{CartParams, DMatrix, DesignError, DesignOptions, Plant, RotaryParams, Weight};
+use design::{DMatrix, DesignError, DesignOptions, Plant, Weight};
+use plant::{CartParams, RotaryPhysical};
 
 use super::Failure;
 
@@ -109,7 +110,7 @@ fn load_plant(name: &str, params: &[String]) -> Result<Plant, Failure> {
                     "l" => p.length_m = *value,
                     "T" => p.servo_time_constant_s = *value,
                     "K" => p.servo_gain = *value,
-                    "g" => p.gravity = *value,
+                    "g" => p.gravity_m_s2 = *value,
                     _ => {
                         return Err(Failure::usage(anyhow!(
                             "--param {key}: unknown cart parameter (expected l, T, K or g)"
@@ -124,20 +125,20 @@ fn load_plant(name: &str, params: &[String]) -> Result<Plant, Failure> {
             Ok(Plant::rotary())
         }
         "rotary-physical" => {
-            let mut p = RotaryParams::default();
+            let mut p = RotaryPhysical::document_001();
             for (key, value) in &pairs {
                 let field = match key.as_str() {
                     "Mp" => &mut p.pendulum_mass_kg,
                     "lp" => &mut p.pendulum_com_m,
                     "r" => &mut p.arm_length_m,
-                    "g" => &mut p.gravity,
+                    "g" => &mut p.gravity_m_s2,
                     "Jp" => &mut p.pendulum_inertia_kg_m2,
                     "Jeq" => &mut p.arm_inertia_kg_m2,
                     "Km" => &mut p.back_emf_v_s_rad,
-                    "Kt" => &mut p.torque_constant_nm_a,
-                    "Rm" => &mut p.armature_resistance_ohm,
-                    "Br" => &mut p.arm_damping,
-                    "Bp" => &mut p.pendulum_damping,
+                    "Kt" => &mut p.torque_constant_n_m_a,
+                    "Rm" => &mut p.resistance_ohm,
+                    "Br" => &mut p.arm_damping_n_m_s_rad,
+                    "Bp" => &mut p.pendulum_damping_n_m_s_rad,
                     _ => {
                         return Err(Failure::usage(anyhow!(
                             "--param {key}: unknown rotary-physical parameter (expected Mp, lp, \

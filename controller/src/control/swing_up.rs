@@ -53,7 +53,7 @@
 use core::f64::consts::PI;
 use core::fmt;
 
-use plant::RotaryParams;
+use plant::{CartParams, RotaryParams};
 
 /// The sample period the constructors assume, in s (the catalogue's SYNC period).
 pub const DEFAULT_SAMPLE_PERIOD_S: f64 = 0.01;
@@ -374,12 +374,9 @@ impl SwingUp {
     /// on the default rail: the pendulum is up after about three swings), the centring term
     /// has ω = 2 rad/s, ζ = 0.5; closed-loop on document 000's plant the cart stays
     /// within about 40 % of the rail (figures in `tests/swing_up.rs`).
-    pub fn cart(params: &rig::CartPlant) -> Self {
+    pub fn cart(params: &CartParams) -> Self {
         let length = params.length_m;
-        let equivalent_length = match params.pendulum_model {
-            rig::PendulumModel::PointMass => length,
-            rig::PendulumModel::Rod => 4.0 / 3.0 * length,
-        };
+        let equivalent_length = params.equivalent_length_m();
         let rail_scale = params.rail_limit_m / 0.5;
         let pump_limit = 0.25 * params.gravity_m_s2 * rail_scale;
         SwingUp {
@@ -439,7 +436,7 @@ impl SwingUp {
                 reduced_inertia: reduced_arm_inertia,
                 momentum_ratio: b / a,
                 torque_per_volt: params.torque_per_volt,
-                damping: params.back_emf_damping + params.arm_damping,
+                damping: params.back_emf_damping + params.arm_damping_n_m_s_rad,
                 breakaway_v: params.breakaway_voltage_v,
             },
             gains: Gains {
@@ -664,10 +661,10 @@ impl SwingUp {
 #[cfg(test)]
 mod test {
     use super::*;
-    use plant::{CartParams, CartPlant, State};
+    use plant::{CartPlant, State};
 
     fn cart() -> SwingUp {
-        SwingUp::cart(&rig::CartPlant::default())
+        SwingUp::cart(&CartParams::document_000())
     }
 
     fn rotary() -> SwingUp {

@@ -4,7 +4,8 @@
 //! the gain and the closed-loop eigenvalues.
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
-use design::{CartParams, DMatrix, DVector, Plant, discretize, dlqr, lqr};
+use design::{DMatrix, DVector, Plant, discretize, dlqr, lqr};
+use plant::CartParams;
 
 fn bench(c: &mut Criterion) {
     let cart = Plant::cart(CartParams::default()).unwrap();

@@ -1,7 +1,8 @@
 //! Control design for the pendulum rig, as pure numerics on nalgebra matrices.
 //!
-//! Owns: the plant models (document 000's cart pendulum, document 001's rotary pendulum as
-//! printed and as derived from its physical parameters, any LTI plant from TOML), eigenvalues,
+//! Owns: the linear plant models (document 000's cart pendulum, document 001's rotary pendulum
+//! as printed and as derived from its physical parameters — both from the `plant` crate's
+//! parameter types — and any LTI plant from TOML), eigenvalues,
 //! controllability/observability and their numerical rank, ZOH discretisation with whole or
 //! fractional input delay, CARE/DARE solvers that never invert A, LQR, DLQR, LQI and
 //! steady-state Kalman gains, and the [`Report`] the `controller design` command prints.
@@ -28,10 +29,10 @@
 //!   stability boundary that Q does not weight has no stabilising solution and is an error.
 //!
 //! ```
-//! use design::{discretize, dlqr, CartParams, Plant};
+//! use design::{discretize, dlqr, Plant};
 //! use nalgebra::DMatrix;
 //!
-//! let cart = Plant::cart(CartParams::default())?;
+//! let cart = Plant::cart(plant::CartParams::default())?;
 //! let model = discretize(&cart, 0.01)?;
 //! let q = DMatrix::from_diagonal(&nalgebra::dvector![1.0, 0.0, 1.0, 0.0]);
 //! let design = dlqr(&model.f, &model.g, &q, &DMatrix::identity(1, 1))?;
@@ -47,13 +48,13 @@ mod plant;
 mod report;
 mod riccati;
 
+pub use crate::plant::{Plant, Weight};
 pub use discrete::{Discrete, discretize, discretize_with_delay, zoh};
 pub use error::{DesignError, Result};
 pub use linalg::{Rank, ctrb, eigenvalues, expm, obsv, rank, spectral_abscissa, spectral_radius};
 pub use lqr::{
     ContinuousKalman, Kalman, Lqr, dlqi, dlqr, kalman_continuous, kalman_discrete, lqi, lqr,
 };
-pub use plant::{CartParams, Plant, RotaryParams, Weight};
 pub use report::{DesignOptions, Gain, ParameterEntry, Report, SweepRow, format_number, report};
 pub use riccati::{Riccati, care, care_residual, dare, dare_residual};
 

@@ -1,7 +1,10 @@
 //! Plant models: the cart pendulum of document 000, the rotary (Furuta) pendulum of document 001
 //! (printed numbers and physical derivation), and any LTI plant described in TOML.
+//!
+//! The physical parameters are the `plant` crate's types; this module only linearises them.
 
 use nalgebra::DMatrix;
+use plant::{CartParams, RotaryPhysical};
 use serde::Deserialize;
 
 use crate::error::{DesignError, Result};
@@ -29,112 +32,6 @@ pub struct Plant {
     pub default_q: DMatrix<f64>,
     /// Input weight used when the caller gives none.
     pub default_r: DMatrix<f64>,
-}
-
-/// Parameters of the cart pendulum of document 000 (velocity-servo cart, point-mass pendulum).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CartParams {
-    /// Pivot-to-centre-of-mass distance `l` in m.
-    pub length_m: f64,
-    /// Time constant `T` of the drive's velocity loop in s.
-    pub servo_time_constant_s: f64,
-    /// Velocity-servo gain `K` in (m/s) per unit of command.
-    pub servo_gain: f64,
-    /// Gravitational acceleration `g` in m/s².
-    pub gravity: f64,
-}
-
-impl Default for CartParams {
-    /// Document 000's values: l = 0.225 m, T = 0.01 s, K = 1, g = 9.81 m/s².
-    fn default() -> Self {
-        CartParams {
-            length_m: 0.225,
-            servo_time_constant_s: 0.01,
-            servo_gain: 1.0,
-            gravity: 9.81,
-        }
-    }
-}
-
-/// Physical parameters of document 001's rotary pendulum (Quanser QNET), table of section 2.3.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RotaryParams {
-    /// Pendulum mass `M_p` (link plus weight) in kg.
-    pub pendulum_mass_kg: f64,
-    /// Pivot-to-centre-of-mass distance of the pendulum `l_p` in m.
-    pub pendulum_com_m: f64,
-    /// Arm length (motor axis to pendulum pivot) `r` in m.
-    pub arm_length_m: f64,
-    /// Gravitational acceleration `g` in m/s².
-    pub gravity: f64,
-    /// Pendulum moment of inertia `J_p` in kg·m².
-    pub pendulum_inertia_kg_m2: f64,
-    /// Arm moment of inertia about the motor axis `J_eq` in kg·m².
-    pub arm_inertia_kg_m2: f64,
-    /// Motor back-EMF constant `K_m` in V/(rad/s).
-    pub back_emf_v_s_rad: f64,
-    /// Motor torque constant `K_t` in N·m/A.
-    pub torque_constant_nm_a: f64,
-    /// Armature resistance `R_m` in Ω.
-    pub armature_resistance_ohm: f64,
-    /// Viscous damping of the arm `B_r` in N·m·s/rad.
-    pub arm_damping: f64,
-    /// Viscous damping of the pendulum `B_p` in N·m·s/rad.
-    pub pendulum_damping: f64,
-}
-
-impl RotaryParams {
-    /// Document 001's measured inertia `J_p = M_p·g·l_p / (4π²f²)` from the swing frequency.
-    pub fn measured_pendulum_inertia(
-        pendulum_mass_kg: f64,
-        gravity: f64,
-        pendulum_com_m: f64,
-        swing_frequency_hz: f64,
-    ) -> f64 {
-        let omega = 2.0 * std::f64::consts::PI * swing_frequency_hz;
-        pendulum_mass_kg * gravity * pendulum_com_m / (omega * omega)
-    }
-
-    /// Document 001's "theoretical" inertia `⅓M₁L₁² + M₂L₁² + M₂L₁L₂ + ⅓M₂L₂²`.
-    ///
-    /// With the printed masses and lengths this is ≈ 1.479e−3 kg·m²; the document prints
-    /// 6.9757e−4, which does not follow from its own formula.
-    pub fn theoretical_pendulum_inertia(
-        link_mass_kg: f64,
-        link_length_m: f64,
-        weight_mass_kg: f64,
-        weight_length_m: f64,
-    ) -> f64 {
-        let (m1, l1, m2, l2) = (link_mass_kg, link_length_m, weight_mass_kg, weight_length_m);
-        m1 * l1 * l1 / 3.0 + m2 * l1 * l1 + m2 * l1 * l2 + m2 * l2 * l2 / 3.0
-    }
-}
-
-impl Default for RotaryParams {
-    /// Document 001's table, with `J_p` measured from 3 swings in 1.25 s (f = 2.4 Hz).
-    fn default() -> Self {
-        let pendulum_mass_kg = 0.027;
-        let gravity = 9.8;
-        let pendulum_com_m = 0.153;
-        RotaryParams {
-            pendulum_mass_kg,
-            pendulum_com_m,
-            arm_length_m: 0.0826,
-            gravity,
-            pendulum_inertia_kg_m2: Self::measured_pendulum_inertia(
-                pendulum_mass_kg,
-                gravity,
-                pendulum_com_m,
-                3.0 / 1.25,
-            ),
-            arm_inertia_kg_m2: 1.84e-5,
-            back_emf_v_s_rad: 0.03334,
-            torque_constant_nm_a: 0.03334,
-            armature_resistance_ohm: 8.7,
-            arm_damping: 0.0,
-            pendulum_damping: 0.0,
-        }
-    }
 }
 
 fn strings(names: &[&str]) -> Vec<String> {
@@ -211,13 +108,16 @@ impl Plant {
     ///
     /// # Errors
     /// `Parameter` if l, T or K is not positive and finite, or g is negative.
+    ///
+    /// The pendulum is the point mass of the document whatever `pendulum_model` says; the
+    /// limits, the mass and the pivot friction play no part in the linear model.
     pub fn cart(params: CartParams) -> Result<Plant> {
-        let CartParams {
-            length_m: l,
-            servo_time_constant_s: t,
-            servo_gain: k,
-            gravity: g,
-        } = params;
+        let (l, t, k, g) = (
+            params.length_m,
+            params.servo_time_constant_s,
+            params.servo_gain,
+            params.gravity_m_s2,
+        );
         require("l", l, l > 0.0, "pendulum length must be > 0 m")?;
         require("T", t, t > 0.0, "servo time constant must be > 0 s")?;
         require("K", k, k != 0.0, "servo gain must be non-zero")?;
@@ -291,7 +191,7 @@ impl Plant {
     /// # Errors
     /// `Parameter` if a mass, length, inertia or the resistance is not positive, or a damping,
     /// constant or g is negative.
-    pub fn rotary_physical(params: RotaryParams) -> Result<Plant> {
+    pub fn rotary_physical(params: RotaryPhysical) -> Result<Plant> {
         let p = params;
         require(
             "Mp",
@@ -313,8 +213,8 @@ impl Plant {
         )?;
         require(
             "g",
-            p.gravity,
-            p.gravity >= 0.0,
+            p.gravity_m_s2,
+            p.gravity_m_s2 >= 0.0,
             "gravity must be >= 0 m/s²",
         )?;
         require(
@@ -337,42 +237,42 @@ impl Plant {
         )?;
         require(
             "Kt",
-            p.torque_constant_nm_a,
-            p.torque_constant_nm_a > 0.0,
+            p.torque_constant_n_m_a,
+            p.torque_constant_n_m_a > 0.0,
             "torque constant must be > 0",
         )?;
         require(
             "Rm",
-            p.armature_resistance_ohm,
-            p.armature_resistance_ohm > 0.0,
+            p.resistance_ohm,
+            p.resistance_ohm > 0.0,
             "armature resistance must be > 0 Ω",
         )?;
         require(
             "Br",
-            p.arm_damping,
-            p.arm_damping >= 0.0,
+            p.arm_damping_n_m_s_rad,
+            p.arm_damping_n_m_s_rad >= 0.0,
             "arm damping must be >= 0",
         )?;
         require(
             "Bp",
-            p.pendulum_damping,
-            p.pendulum_damping >= 0.0,
+            p.pendulum_damping_n_m_s_rad,
+            p.pendulum_damping_n_m_s_rad >= 0.0,
             "pendulum damping must be >= 0",
         )?;
         let (mp, lp, r, g) = (
             p.pendulum_mass_kg,
             p.pendulum_com_m,
             p.arm_length_m,
-            p.gravity,
+            p.gravity_m_s2,
         );
         let (jp, jeq, km, kt, rm) = (
             p.pendulum_inertia_kg_m2,
             p.arm_inertia_kg_m2,
             p.back_emf_v_s_rad,
-            p.torque_constant_nm_a,
-            p.armature_resistance_ohm,
+            p.torque_constant_n_m_a,
+            p.resistance_ohm,
         );
-        let (br, bp) = (p.arm_damping, p.pendulum_damping);
+        let (br, bp) = (p.arm_damping_n_m_s_rad, p.pendulum_damping_n_m_s_rad);
         let jt = jeq * jp + jeq * mp * lp * lp + jp * mp * r * r;
         let gm = kt * km + br * rm;
         let arm_total = jeq + mp * r * r;
@@ -620,7 +520,8 @@ mod tests {
             length_m: 0.3,
             servo_time_constant_s: 0.02,
             servo_gain: 2.0,
-            gravity: 9.81,
+            gravity_m_s2: 9.81,
+            ..CartParams::default()
         })
         .unwrap();
         assert_eq!(p.a[(1, 1)], -50.0);
@@ -652,10 +553,10 @@ mod tests {
     #[test]
     fn measured_inertia_matches_document() {
         // 001 prints J_p = 1.780324e-4 kg·m² for f = 3 / 1.25 s.
-        let jp = RotaryParams::default().pendulum_inertia_kg_m2;
+        let jp = RotaryPhysical::default().pendulum_inertia_kg_m2;
         assert!((jp - 1.780324e-4).abs() < 5e-11, "{jp}");
         // And its theoretical formula gives 1.479e-3, not the printed 6.9757e-4.
-        let theory = RotaryParams::theoretical_pendulum_inertia(0.008, 0.171, 0.019, 0.190);
+        let theory = plant::rotary::theoretical_pendulum_inertia(0.008, 0.171, 0.019, 0.190);
         assert!((theory - 1.4794e-3).abs() < 1e-7, "{theory}");
     }
 

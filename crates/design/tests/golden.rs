@@ -9,9 +9,10 @@
 //! exponential method this crate uses.
 
 use design::{
-    CartParams, DMatrix, Plant, RotaryParams, discretize, discretize_with_delay, dlqi, dlqr,
-    eigenvalues, kalman_continuous, kalman_discrete, lqi, lqr,
+    DMatrix, Plant, discretize, discretize_with_delay, dlqi, dlqr, eigenvalues, kalman_continuous,
+    kalman_discrete, lqi, lqr,
 };
+use plant::{CartParams, RotaryPhysical};
 
 fn diag(values: &[f64]) -> DMatrix<f64> {
     DMatrix::from_diagonal(&design::DVector::from_column_slice(values))
@@ -59,7 +60,8 @@ fn cart_with_other_parameters() {
         length_m: 0.3,
         servo_time_constant_s: 0.02,
         servo_gain: 1.0,
-        gravity: 9.81,
+        gravity_m_s2: 9.81,
+        ..CartParams::default()
     })
     .unwrap();
     let q = diag(&[1.0, 0.0, 1.0, 0.0]);
@@ -126,7 +128,7 @@ fn rotary_physical_model() {
     // 001's formulas with its table's parameters (J_p measured, 1.7803e-4 kg·m²): numpy
     // evaluation of the same formulas, eigenvalues by numpy.linalg.eigvals, LQR by
     // solve_continuous_are with Q = diag(25, 25, 1, 1), R = 1.
-    let p = Plant::rotary_physical(RotaryParams::default()).unwrap();
+    let p = Plant::rotary_physical(RotaryPhysical::default()).unwrap();
     #[rustfmt::skip]
     let a = [
         0.0, 0.0, 1.0, 0.0,

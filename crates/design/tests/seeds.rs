@@ -4,9 +4,8 @@
 //! (Chinese course report). Tolerances are half a unit of the last printed digit unless a
 //! comment says otherwise.
 
-use design::{
-    CartParams, Complex, DMatrix, Plant, ctrb, discretize, dlqr, eigenvalues, lqr, obsv, rank,
-};
+use design::{Complex, DMatrix, Plant, ctrb, discretize, dlqr, eigenvalues, lqr, obsv, rank};
+use plant::CartParams;
 
 /// Assert `actual` rounds to `printed` at `decimals` decimals (half a unit of the last digit).
 fn assert_printed(what: &str, actual: f64, printed: f64, decimals: i32) {

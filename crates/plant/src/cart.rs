@@ -19,99 +19,105 @@
 //! end stops a little further out, where the cart stops dead and the pendulum takes the
 //! impulse.
 
+use serde::{Deserialize, Serialize};
+
 use super::{STATE_DIM, State, StepReport, rk4_step};
 
 /// Distance from the limit switch to the mechanical end stop, in m.
 pub const END_STOP_MARGIN_M: f64 = 0.05;
 
 /// How the pendulum's mass is distributed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum PendulumModel {
     /// All mass at distance l from the pivot (document 000, eq. 4).
     #[default]
     PointMass,
-    /// A uniform rigid rod of length 2·l (centre of mass at l).
+    /// A uniform rigid rod of length 2·l (centre of mass at l), with its own inertia.
     Rod,
 }
 
-/// Parameters of the cart plant, in SI units.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Document 000's cart pendulum, in SI units: the `[plant.cart]` table of the configuration.
+///
+/// The same type describes the controller's nominal model and the emulated truth; every field
+/// has document 000's value by default.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct CartParams {
     /// Pivot to centre of mass, in m (l).
     pub length_m: f64,
-    /// Servo time constant T, in s.
+    /// Velocity servo time constant T, in s.
     pub servo_time_constant_s: f64,
-    /// True servo gain K, in (m/s) per volt-equivalent.
+    /// Velocity servo gain K, in (m/s) per volt-equivalent of command.
     pub servo_gain: f64,
     /// Gravity g, in m/s².
     pub gravity_m_s2: f64,
-    /// Constant offset added to the command before the servo, in volt-equivalent.
-    pub command_bias: f64,
-    /// Command saturation ±, in volt-equivalent.
-    pub command_limit: f64,
-    /// Servo velocity saturation ±, in m/s.
-    pub velocity_limit_m_s: f64,
-    /// Servo acceleration saturation ±, in m/s².
-    pub acceleration_limit_m_s2: f64,
+    /// Pendulum mass, in kg (only the rod model and the reaction-free servo use it).
+    pub pendulum_mass_kg: f64,
     /// Mass distribution of the pendulum.
-    pub pendulum: PendulumModel,
-    /// Viscous pivot friction, in 1/s (φ̈ gets −c·φ̇).
+    pub pendulum_model: PendulumModel,
+    /// Viscous pivot friction, in 1/s (φ̈ gets −c·φ̇); 0 = frictionless.
     pub pivot_friction_per_s: f64,
-    /// Limit switches at ± this position, in m.
+    /// Rail travel limit, in m (±): limit switches where the drive faults with EMCY 0xFF00.
     pub rail_limit_m: f64,
-    /// Mechanical end stops at ± this position, in m.
-    pub end_stop_m: f64,
+    /// Command saturation, in volt-equivalent (±).
+    pub command_limit: f64,
+    /// Servo velocity saturation, in m/s (±).
+    pub velocity_limit_m_s: f64,
+    /// Servo acceleration saturation, in m/s² (±).
+    pub acceleration_limit_m_s2: f64,
+}
+
+impl Default for CartParams {
+    /// Document 000's plant: l = 0.225 m, T = 10 ms, K = 1, g = 9.81, ±10 V, point mass.
+    fn default() -> Self {
+        CartParams {
+            length_m: 0.225,
+            servo_time_constant_s: 0.01,
+            servo_gain: 1.0,
+            gravity_m_s2: 9.81,
+            pendulum_mass_kg: 0.26,
+            pendulum_model: PendulumModel::PointMass,
+            pivot_friction_per_s: 0.0,
+            rail_limit_m: 0.5,
+            command_limit: 10.0,
+            velocity_limit_m_s: 3.0,
+            acceleration_limit_m_s2: 60.0,
+        }
+    }
 }
 
 impl CartParams {
-    /// Document 000's plant: l = 0.225 m, T = 10 ms, K = 1, g = 9.81, ±10 V, point mass.
+    /// Document 000's plant (the default).
     pub fn document_000() -> CartParams {
-        CartParams::from_config(&rig::CartPlant::default(), &rig::DriveConfig::default())
+        CartParams::default()
     }
 
-    /// The emulated plant of a configuration.
-    ///
-    /// The true gain is the nominal one times `drive.servo_gain_factor`; the velocity bias in
-    /// m/s is turned into command units with the nominal gain, so that a drive whose gain is
-    /// exactly nominal moves `velocity_bias_m_s` faster than commanded.
-    pub fn from_config(cart: &rig::CartPlant, drive: &rig::DriveConfig) -> CartParams {
-        CartParams {
-            length_m: cart.length_m,
-            servo_time_constant_s: cart.servo_time_constant_s,
-            servo_gain: cart.servo_gain * drive.servo_gain_factor,
-            gravity_m_s2: cart.gravity_m_s2,
-            command_bias: drive.velocity_bias_m_s / cart.servo_gain,
-            command_limit: cart.command_limit,
-            velocity_limit_m_s: cart.velocity_limit_m_s,
-            acceleration_limit_m_s2: cart.acceleration_limit_m_s2,
-            pendulum: match cart.pendulum_model {
-                rig::PendulumModel::PointMass => PendulumModel::PointMass,
-                rig::PendulumModel::Rod => PendulumModel::Rod,
-            },
-            pivot_friction_per_s: cart.pivot_friction_per_s,
-            rail_limit_m: cart.rail_limit_m,
-            end_stop_m: cart.rail_limit_m + END_STOP_MARGIN_M,
-        }
+    /// The mechanical end stops at ± this position, in m: a margin beyond the limit switches.
+    pub fn end_stop_m(&self) -> f64 {
+        self.rail_limit_m + END_STOP_MARGIN_M
     }
 
     /// The equivalent pendulum length l_e (l for a point mass, 4/3·l for the rod), in m.
     pub fn equivalent_length_m(&self) -> f64 {
-        match self.pendulum {
+        match self.pendulum_model {
             PendulumModel::PointMass => self.length_m,
             PendulumModel::Rod => 4.0 / 3.0 * self.length_m,
         }
     }
 
-    /// The cart's acceleration at position `x`, velocity `v` under command `u`.
-    pub fn cart_acceleration(&self, x: f64, v: f64, u: f64) -> f64 {
+    /// The cart's acceleration at position `x`, velocity `v` under command `u`, with
+    /// `command_bias` (volt-equivalent) added to the saturated command before the servo.
+    pub fn cart_acceleration(&self, x: f64, v: f64, u: f64, command_bias: f64) -> f64 {
         let u = if u.is_finite() { u } else { 0.0 };
         let command = u.clamp(-self.command_limit, self.command_limit);
-        let reference = (self.servo_gain * (command + self.command_bias))
+        let reference = (self.servo_gain * (command + command_bias))
             .clamp(-self.velocity_limit_m_s, self.velocity_limit_m_s);
         let accel = ((reference - v) / self.servo_time_constant_s)
             .clamp(-self.acceleration_limit_m_s2, self.acceleration_limit_m_s2);
-        let pressed_right = x >= self.end_stop_m && v >= 0.0 && accel > 0.0;
-        let pressed_left = x <= -self.end_stop_m && v <= 0.0 && accel < 0.0;
+        let end_stop = self.end_stop_m();
+        let pressed_right = x >= end_stop && v >= 0.0 && accel > 0.0;
+        let pressed_left = x <= -end_stop && v <= 0.0 && accel < 0.0;
         if pressed_right || pressed_left {
             0.0
         } else {
@@ -119,10 +125,15 @@ impl CartParams {
         }
     }
 
-    /// The state derivative `ẋ = f(x, u)`.
+    /// The state derivative `ẋ = f(x, u)` of a servo without command offset.
     pub fn derivative(&self, s: &State, u: f64) -> State {
+        self.derivative_with_bias(s, u, 0.0)
+    }
+
+    /// The state derivative with `command_bias` (volt-equivalent) added to the command.
+    pub fn derivative_with_bias(&self, s: &State, u: f64, command_bias: f64) -> State {
         let [x, v, phi, omega] = *s;
-        let accel = self.cart_acceleration(x, v, u);
+        let accel = self.cart_acceleration(x, v, u, command_bias);
         let (sin, cos) = phi.sin_cos();
         let alpha = (self.gravity_m_s2 * sin - accel * cos) / self.equivalent_length_m()
             - self.pivot_friction_per_s * omega;
@@ -162,16 +173,44 @@ impl CartParams {
 }
 
 /// The cart plant with its state `[x, ẋ, φ, φ̇]`.
+///
+/// Besides its parameters the servo may have a constant offset on its command: a drive whose
+/// velocity demand is off by a bias (document 000's offset) follows `K·(u + bias)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CartPlant {
     params: CartParams,
+    command_bias: f64,
     state: State,
 }
 
 impl CartPlant {
-    /// A plant at `state`.
+    /// A plant at `state`, its servo without command offset.
     pub fn new(params: CartParams, state: State) -> CartPlant {
-        CartPlant { params, state }
+        CartPlant {
+            params,
+            command_bias: 0.0,
+            state,
+        }
+    }
+
+    /// The same plant with `command_bias` (volt-equivalent) added to every command.
+    pub fn with_command_bias(mut self, command_bias: f64) -> CartPlant {
+        self.set_command_bias(command_bias);
+        self
+    }
+
+    /// The servo's command offset, in volt-equivalent.
+    pub fn command_bias(&self) -> f64 {
+        self.command_bias
+    }
+
+    /// Change the servo's command offset (a non-finite value is no offset).
+    pub fn set_command_bias(&mut self, command_bias: f64) {
+        self.command_bias = if command_bias.is_finite() {
+            command_bias
+        } else {
+            0.0
+        };
     }
 
     /// The parameters.
@@ -204,9 +243,10 @@ impl CartPlant {
     /// Advance by `h` seconds with command `u` (volt-equivalent) held.
     pub fn step(&mut self, u: f64, h: f64) -> StepReport {
         let p = self.params;
-        let mut next = rk4_step(|s| p.derivative(s, u), &self.state, h);
+        let bias = self.command_bias;
+        let mut next = rk4_step(|s| p.derivative_with_bias(s, u, bias), &self.state, h);
         let mut hit_end_stop = false;
-        let stop = p.end_stop_m;
+        let stop = p.end_stop_m();
         if (next[0] >= stop && next[1] > 0.0) || (next[0] <= -stop && next[1] < 0.0) {
             // Inelastic stop: the cart's velocity drops to zero at once and the pendulum,
             // l_e·Δφ̇ = −Δẋ·cos φ, takes the impulse.
@@ -247,7 +287,6 @@ mod test {
             velocity_limit_m_s: 1e9,
             acceleration_limit_m_s2: 1e9,
             rail_limit_m: 1e9,
-            end_stop_m: 1e9,
             ..CartParams::document_000()
         }
     }
@@ -305,22 +344,6 @@ mod test {
         assert!((b[3] + 444.444).abs() < 1e-3);
     }
 
-    #[test]
-    fn linearisation_matches_the_design_crate() {
-        let p = CartParams::document_000();
-        let (a, b) = numerical_jacobian(|s, u| p.derivative(s, u), &[0.0; 4], 0.0, 1e-6);
-        let plant = design::Plant::cart(design::CartParams::default()).expect("document 000");
-        assert_eq!(plant.a.shape(), (4, 4));
-        assert_eq!(plant.b.shape(), (4, 1));
-        let close = |x: f64, y: f64| (x - y).abs() < 1e-6 * y.abs().max(1.0);
-        for (i, row) in a.iter().enumerate() {
-            for (j, entry) in row.iter().enumerate() {
-                assert!(close(*entry, plant.a[(i, j)]), "A[{i}][{j}]");
-            }
-            assert!(close(b[i], plant.b[(i, 0)]), "B[{i}]");
-        }
-    }
-
     fn energy_drift(p: CartParams, initial: State, u: f64) -> f64 {
         let mut plant = CartPlant::new(p, initial);
         let e0 = p.pendulum_energy_per_kg(&plant.state());
@@ -352,7 +375,7 @@ mod test {
         let drift = energy_drift(p, [0.1, p.servo_gain * u, 2.5, 1.0], u);
         assert!(drift < 1e-6, "relative energy drift {drift}");
         let rod = CartParams {
-            pendulum: PendulumModel::Rod,
+            pendulum_model: PendulumModel::Rod,
             ..p
         };
         let drift = energy_drift(rod, [0.1, rod.servo_gain * u, 2.5, 1.0], u);
@@ -383,7 +406,7 @@ mod test {
     fn rod_swings_slower_than_point_mass() {
         // Small oscillations hanging down: ω² = g/l_e.
         let p = CartParams {
-            pendulum: PendulumModel::Rod,
+            pendulum_model: PendulumModel::Rod,
             ..unlimited()
         };
         let (a, _) = p.linearised();
@@ -412,7 +435,6 @@ mod test {
     fn velocity_and_acceleration_are_saturated() {
         let p = CartParams {
             rail_limit_m: 10.0,
-            end_stop_m: 10.0,
             ..CartParams::document_000()
         };
         let mut plant = CartPlant::new(p, [0.0; 4]);
@@ -446,13 +468,13 @@ mod test {
                 assert!(plant.state()[0] < p.rail_limit_m + 0.002);
             }
             hit |= report.hit_end_stop;
-            assert!(plant.state()[0] <= p.end_stop_m);
+            assert!(plant.state()[0] <= p.end_stop_m());
         }
         // 0.1 m at 1 m/s (after the 10 ms lag): about 110 steps.
         let k = first_limit.expect("limit reached");
         assert!((105..=115).contains(&k), "limit after {k} steps");
         assert!(hit, "end stop struck");
-        assert_eq!(plant.state()[0], p.end_stop_m);
+        assert_eq!(plant.state()[0], p.end_stop_m());
         assert_eq!(plant.state()[1], 0.0);
         // The stop jolted the pendulum: the cart stopping from +1 m/s throws it forward (φ̇ > 0).
         assert!(plant.state()[3] != 0.0);
@@ -465,10 +487,56 @@ mod test {
             ..CartParams::document_000()
         };
         // Moving at 1 m/s, 0.1 mm before the stop, pendulum upright at rest.
-        let mut plant = CartPlant::new(p, [p.end_stop_m - 1e-4, 1.0, 0.0, 0.0]);
+        let mut plant = CartPlant::new(p, [p.end_stop_m() - 1e-4, 1.0, 0.0, 0.0]);
         let report = plant.step(1.0, 1e-3);
         assert!(report.hit_end_stop && report.beyond_limit);
         // l·Δφ̇ = −Δẋ·cos φ with Δẋ = −1 m/s.
         assert!((plant.state()[3] - 1.0 / p.length_m).abs() < 1e-3);
+    }
+
+    #[test]
+    fn command_bias_offsets_the_servo_and_only_the_plant() {
+        let p = unlimited();
+        let mut biased = CartPlant::new(p, [0.0; 4]).with_command_bias(0.03);
+        let mut plain = CartPlant::new(p, [0.0; 4]);
+        for _ in 0..1000 {
+            biased.step(0.1, 1e-3);
+            plain.step(0.13, 1e-3);
+        }
+        // K·(u + b): the offset adds to the command before the gain.
+        assert_eq!(biased.state(), plain.state());
+        assert!(
+            (biased.state()[1] - 0.13).abs() < 1e-9,
+            "{:?}",
+            biased.state()
+        );
+        assert_eq!(biased.command_bias(), 0.03);
+        biased.set_command_bias(f64::NAN);
+        assert_eq!(biased.command_bias(), 0.0, "a non-finite offset is none");
+    }
+
+    #[test]
+    fn table_keys_and_defaults_are_the_configurations() {
+        let p: CartParams = toml::from_str("servo_gain = 0.8\npendulum_model = \"rod\"\n").unwrap();
+        assert_eq!(
+            p,
+            CartParams {
+                servo_gain: 0.8,
+                pendulum_model: PendulumModel::Rod,
+                ..CartParams::document_000()
+            }
+        );
+        let text = toml::to_string(&CartParams::document_000()).unwrap();
+        assert!(
+            text.starts_with("length_m = 0.225\nservo_time_constant_s = 0.01\n"),
+            "{text}"
+        );
+        assert!(text.contains("pendulum_model = \"point-mass\"\n"), "{text}");
+        assert_eq!(
+            toml::from_str::<CartParams>(&text).unwrap(),
+            CartParams::default()
+        );
+        let err = toml::from_str::<CartParams>("servo_gain_factor = 1.3\n").unwrap_err();
+        assert!(err.to_string().contains("servo_gain_factor"), "{err}");
     }
 }

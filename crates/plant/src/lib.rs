@@ -1,5 +1,10 @@
-//! The plants of both lab systems as pure numerics: fixed-step RK4 in SI units, time and
-//! inputs as arguments.
+//! The plants of both lab systems as pure numerics: their parameters, their nonlinear models
+//! and a fixed-step RK4 simulator in SI units, time and inputs as arguments.
+//!
+//! The parameter types here are the only description of a plant in the workspace: the
+//! configuration reads them as its `[plant.cart]` / `[plant.rotary]` tables (serde), the design
+//! builds its linear models from them, the swing-up law and the drive emulator use them as
+//! they are. The crate knows nothing of the configuration file or of CANopen.
 //!
 //! Two mechanisms stand behind the drive:
 //! - [`cart`]: document 000's pendulum on a cart moved by a velocity servo (first-order lag);
@@ -17,7 +22,7 @@ pub mod cart;
 pub mod rotary;
 
 pub use cart::{CartParams, CartPlant, PendulumModel};
-pub use rotary::{RotaryParams, RotaryPhysical, RotaryPlant};
+pub use rotary::{RotaryModel, RotaryParams, RotaryPhysical, RotaryPlant, RotarySpec};
 
 /// Dimension of both plants' state vectors.
 pub const STATE_DIM: usize = 4;
@@ -103,28 +108,6 @@ pub enum Plant {
 }
 
 impl Plant {
-    /// The plant of a rig configuration, at the scenario's initial state.
-    pub fn from_config(config: &rig::Config) -> Plant {
-        let scenario = &config.scenario;
-        let angle = scenario.initial_angle_deg.to_radians();
-        match config.plant.kind {
-            rig::PlantKind::Cart => {
-                let params = CartParams::from_config(&config.plant.cart, &config.drive);
-                Plant::Cart(CartPlant::new(
-                    params,
-                    [scenario.initial_position, 0.0, angle, 0.0],
-                ))
-            }
-            rig::PlantKind::Rotary => {
-                let params = RotaryParams::from_config(&config.plant.rotary);
-                Plant::Rotary(RotaryPlant::new(
-                    params,
-                    [scenario.initial_position, angle, 0.0, 0.0],
-                ))
-            }
-        }
-    }
-
     /// Advance by one step of `h` seconds with `input` held over the step.
     pub fn step(&mut self, input: f64, h: f64) -> StepReport {
         match self {
@@ -225,24 +208,6 @@ impl Simulator {
             kicks,
             next_kick: 0,
         }
-    }
-
-    /// The simulator of a rig configuration (plant, rate, kicks).
-    pub fn from_config(config: &rig::Config) -> Simulator {
-        let kicks = config
-            .scenario
-            .kicks
-            .iter()
-            .map(|k| ScheduledKick {
-                at_s: k.at_s,
-                delta_rad_s: k.delta_rad_s,
-            })
-            .collect();
-        Simulator::new(
-            Plant::from_config(config),
-            1.0 / config.drive.physics_rate_hz,
-            kicks,
-        )
     }
 
     /// The fixed step, in s.
@@ -365,20 +330,19 @@ mod test {
         assert!((order - 4.0).abs() < 0.1, "order {order}");
     }
 
+    /// Document 000's cart at `angle_rad`, stepped at 1 kHz, with `kicks`.
+    fn cart_simulator(angle_rad: f64, kicks: Vec<ScheduledKick>) -> Simulator {
+        let plant = CartPlant::new(CartParams::document_000(), [0.0, 0.0, angle_rad, 0.0]);
+        Simulator::new(Plant::Cart(plant), 1e-3, kicks)
+    }
+
     #[test]
     fn held_plant_does_not_move_and_kicks_count_from_release() {
-        let config = rig::Config {
-            scenario: rig::ScenarioConfig {
-                initial_angle_deg: 5.0,
-                kicks: vec![rig::Kick {
-                    at_s: 0.010,
-                    delta_rad_s: 1.0,
-                }],
-                ..Default::default()
-            },
-            ..Default::default()
-        };
-        let mut sim = Simulator::from_config(&config);
+        let kicks = vec![ScheduledKick {
+            at_s: 0.010,
+            delta_rad_s: 1.0,
+        }];
+        let mut sim = cart_simulator(5f64.to_radians(), kicks);
         let before = sim.plant().state();
         assert_eq!(sim.advance_to(1.0, 1.0), StepReport::default());
         assert_eq!(sim.plant().state(), before, "held by the hand");
@@ -398,13 +362,11 @@ mod test {
 
     #[test]
     fn late_catch_up_gives_the_same_trajectory() {
-        let mut config = rig::Config::default();
-        config.scenario.initial_angle_deg = 2.0;
-        config.scenario.kicks = vec![rig::Kick {
+        let kicks = vec![ScheduledKick {
             at_s: 0.05,
             delta_rad_s: -0.3,
         }];
-        let mut regular = Simulator::from_config(&config);
+        let mut regular = cart_simulator(2f64.to_radians(), kicks);
         let mut late = regular.clone();
         regular.release();
         late.release();
@@ -421,12 +383,11 @@ mod test {
 
     #[test]
     fn kicks_apply_at_their_time_after_release() {
-        let mut config = rig::Config::default();
-        config.scenario.kicks = vec![rig::Kick {
+        let kicks = vec![ScheduledKick {
             at_s: 0.01,
             delta_rad_s: 1.0,
         }];
-        let mut sim = Simulator::from_config(&config);
+        let mut sim = cart_simulator(0.0, kicks);
         sim.advance_to(0.5, 0.0);
         sim.release();
         sim.advance_to(0.51, 0.0);

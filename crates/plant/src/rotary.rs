@@ -32,6 +32,8 @@
 //! is below that; a moving arm feels the same torque against its motion and sticks when its
 //! velocity crosses zero within a step.
 
+use serde::{Deserialize, Serialize};
+
 use super::{STATE_DIM, State, StepReport, rk4_step};
 
 /// The printed linear model of document 001, entry by entry: `A[2][1]`.
@@ -62,7 +64,11 @@ pub const FIT_B3: f64 = 7.310_846_982_414_181;
 pub const FIT_BACK_EMF: f64 = 0.033_340_317_351_597_63;
 
 /// Document 001's physical parameter table (section 2.3), SI units.
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// What the design's physical model and the emulated truth are written in; by default the
+/// printed table with the measured J_p.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RotaryPhysical {
     /// J_eq: arm inertia about the motor axis, kg·m².
     pub arm_inertia_kg_m2: f64,
@@ -77,15 +83,15 @@ pub struct RotaryPhysical {
     /// g, m/s².
     pub gravity_m_s2: f64,
     /// K_t: motor torque constant, N·m/A.
-    pub torque_constant: f64,
+    pub torque_constant_n_m_a: f64,
     /// K_m: back-EMF constant, V·s/rad.
-    pub back_emf_constant: f64,
+    pub back_emf_v_s_rad: f64,
     /// R_m: armature resistance, Ω.
     pub resistance_ohm: f64,
     /// B_r: viscous damping of the arm, N·m·s/rad.
-    pub arm_damping: f64,
+    pub arm_damping_n_m_s_rad: f64,
     /// B_p: viscous damping of the pendulum, N·m·s/rad.
-    pub pendulum_damping: f64,
+    pub pendulum_damping_n_m_s_rad: f64,
 }
 
 impl RotaryPhysical {
@@ -99,12 +105,18 @@ impl RotaryPhysical {
             pendulum_com_m: com,
             pendulum_inertia_kg_m2: measured_pendulum_inertia(mass, gravity, com, 3.0 / 1.25),
             gravity_m_s2: gravity,
-            torque_constant: 0.03334,
-            back_emf_constant: 0.03334,
+            torque_constant_n_m_a: 0.03334,
+            back_emf_v_s_rad: 0.03334,
             resistance_ohm: 8.7,
-            arm_damping: 0.0,
-            pendulum_damping: 0.0,
+            arm_damping_n_m_s_rad: 0.0,
+            pendulum_damping_n_m_s_rad: 0.0,
         }
+    }
+}
+
+impl Default for RotaryPhysical {
+    fn default() -> Self {
+        RotaryPhysical::document_001()
     }
 }
 
@@ -113,8 +125,82 @@ pub fn measured_pendulum_inertia(mass_kg: f64, gravity: f64, com_m: f64, frequen
     mass_kg * gravity * com_m / (4.0 * core::f64::consts::PI.powi(2) * frequency_hz.powi(2))
 }
 
+/// Document 001's "theoretical" pendulum inertia `⅓M₁L₁² + M₂L₁² + M₂L₁L₂ + ⅓M₂L₂²` of a link
+/// (mass M₁, length L₁) carrying a weight (M₂, L₂).
+///
+/// With the printed masses and lengths this is ≈ 1.479e−3 kg·m²; the document prints
+/// 6.9757e−4, which does not follow from its own formula.
+pub fn theoretical_pendulum_inertia(
+    link_mass_kg: f64,
+    link_length_m: f64,
+    weight_mass_kg: f64,
+    weight_length_m: f64,
+) -> f64 {
+    let (m1, l1, m2, l2) = (link_mass_kg, link_length_m, weight_mass_kg, weight_length_m);
+    m1 * l1 * l1 / 3.0 + m2 * l1 * l1 + m2 * l1 * l2 + m2 * l2 * l2 / 3.0
+}
+
+/// Which of document 001's models of the rotary plant is "the" model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RotaryModel {
+    /// Document 001's printed numeric A, B (the model of record): [`RotaryParams::printed`].
+    #[default]
+    Printed,
+    /// Derived from document 001's physical table (does not match the printed A, B):
+    /// [`RotaryParams::physical`].
+    Physical,
+}
+
+/// The rotary plant as the configuration names it (the `[plant.rotary]` table): one of
+/// document 001's models, the drive's voltage limit, the arm's static friction and travel.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RotarySpec {
+    pub model: RotaryModel,
+    /// Voltage saturation, in V (±).
+    pub voltage_limit_v: f64,
+    /// Static friction breakaway voltage of the arm, in V (0 = none; the document measured 1.83).
+    pub breakaway_voltage_v: f64,
+    /// Arm travel limit, in rad (±): beyond it the drive faults with EMCY 0xFF00.
+    pub arm_limit_rad: f64,
+}
+
+impl Default for RotarySpec {
+    fn default() -> Self {
+        RotarySpec {
+            model: RotaryModel::Printed,
+            voltage_limit_v: 10.0,
+            breakaway_voltage_v: 0.0,
+            arm_limit_rad: 3.0,
+        }
+    }
+}
+
+impl RotarySpec {
+    /// The lumped parameters of the chosen model with these limits and friction.
+    pub fn params(&self) -> RotaryParams {
+        let base = match self.model {
+            RotaryModel::Printed => RotaryParams::printed(),
+            RotaryModel::Physical => RotaryParams::physical(),
+        };
+        RotaryParams {
+            voltage_limit_v: self.voltage_limit_v,
+            breakaway_voltage_v: self.breakaway_voltage_v,
+            arm_limit_rad: self.arm_limit_rad,
+            ..base
+        }
+    }
+
+    /// The physical table both models are read against: document 001's.
+    pub fn physical(&self) -> RotaryPhysical {
+        RotaryPhysical::document_001()
+    }
+}
+
 /// The lumped parameters of the Furuta equations and the drive's limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RotaryParams {
     /// a = J_eq + M_p·r², kg·m².
     pub arm_inertia_kg_m2: f64,
@@ -129,9 +215,9 @@ pub struct RotaryParams {
     /// f = K_t·K_m/R_m, N·m·s/rad.
     pub back_emf_damping: f64,
     /// B_r, N·m·s/rad.
-    pub arm_damping: f64,
+    pub arm_damping_n_m_s_rad: f64,
     /// B_p, N·m·s/rad.
-    pub pendulum_damping: f64,
+    pub pendulum_damping_n_m_s_rad: f64,
     /// Voltage saturation ±, V.
     pub voltage_limit_v: f64,
     /// Static friction breakaway voltage of the arm, V (0 = no static friction).
@@ -174,10 +260,10 @@ impl RotaryParams {
             pendulum_inertia_kg_m2: p.pendulum_inertia_kg_m2
                 + p.pendulum_mass_kg * p.pendulum_com_m.powi(2),
             gravity_torque_n_m: p.pendulum_mass_kg * p.gravity_m_s2 * p.pendulum_com_m,
-            torque_per_volt: p.torque_constant / p.resistance_ohm,
-            back_emf_damping: p.torque_constant * p.back_emf_constant / p.resistance_ohm,
-            arm_damping: p.arm_damping,
-            pendulum_damping: p.pendulum_damping,
+            torque_per_volt: p.torque_constant_n_m_a / p.resistance_ohm,
+            back_emf_damping: p.torque_constant_n_m_a * p.back_emf_v_s_rad / p.resistance_ohm,
+            arm_damping_n_m_s_rad: p.arm_damping_n_m_s_rad,
+            pendulum_damping_n_m_s_rad: p.pendulum_damping_n_m_s_rad,
             voltage_limit_v: 10.0,
             breakaway_voltage_v: 0.0,
             arm_limit_rad: 3.0,
@@ -222,8 +308,8 @@ impl RotaryParams {
             gravity_torque_n_m: a21 * det / coupling,
             torque_per_volt,
             back_emf_damping: back_emf * torque_per_volt,
-            arm_damping: 0.0,
-            pendulum_damping: 0.0,
+            arm_damping_n_m_s_rad: 0.0,
+            pendulum_damping_n_m_s_rad: 0.0,
             voltage_limit_v: 10.0,
             breakaway_voltage_v: 0.0,
             arm_limit_rad: 3.0,
@@ -263,17 +349,56 @@ impl RotaryParams {
         RotaryParams::from_physical(&RotaryPhysical::document_001())
     }
 
-    /// The emulated plant of a configuration (`plant.rotary`).
-    pub fn from_config(rotary: &rig::RotaryPlant) -> RotaryParams {
-        let base = match rotary.model {
-            rig::RotaryModel::Printed => RotaryParams::printed(),
-            rig::RotaryModel::Physical => RotaryParams::physical(),
-        };
+    /// These parameters with the physical table changed from `from` to `to`: each lumped
+    /// number moves by the difference the change makes to it.
+    ///
+    /// For the physical model that is the lumped set of `to` (to round-off); the printed
+    /// model keeps its fitted deviations from the table and takes the change on top. The
+    /// limits and the static friction stay. Equal tables leave every number exactly as it is.
+    pub fn with_physical_change(&self, from: &RotaryPhysical, to: &RotaryPhysical) -> RotaryParams {
+        let (old, new) = (
+            RotaryParams::from_physical(from),
+            RotaryParams::from_physical(to),
+        );
+        let moved = |value: f64, old: f64, new: f64| value + (new - old);
         RotaryParams {
-            voltage_limit_v: rotary.voltage_limit_v,
-            breakaway_voltage_v: rotary.breakaway_voltage_v,
-            arm_limit_rad: rotary.arm_limit_rad,
-            ..base
+            arm_inertia_kg_m2: moved(
+                self.arm_inertia_kg_m2,
+                old.arm_inertia_kg_m2,
+                new.arm_inertia_kg_m2,
+            ),
+            coupling_kg_m2: moved(self.coupling_kg_m2, old.coupling_kg_m2, new.coupling_kg_m2),
+            pendulum_inertia_kg_m2: moved(
+                self.pendulum_inertia_kg_m2,
+                old.pendulum_inertia_kg_m2,
+                new.pendulum_inertia_kg_m2,
+            ),
+            gravity_torque_n_m: moved(
+                self.gravity_torque_n_m,
+                old.gravity_torque_n_m,
+                new.gravity_torque_n_m,
+            ),
+            torque_per_volt: moved(
+                self.torque_per_volt,
+                old.torque_per_volt,
+                new.torque_per_volt,
+            ),
+            back_emf_damping: moved(
+                self.back_emf_damping,
+                old.back_emf_damping,
+                new.back_emf_damping,
+            ),
+            arm_damping_n_m_s_rad: moved(
+                self.arm_damping_n_m_s_rad,
+                old.arm_damping_n_m_s_rad,
+                new.arm_damping_n_m_s_rad,
+            ),
+            pendulum_damping_n_m_s_rad: moved(
+                self.pendulum_damping_n_m_s_rad,
+                old.pendulum_damping_n_m_s_rad,
+                new.pendulum_damping_n_m_s_rad,
+            ),
+            ..*self
         }
     }
 
@@ -300,10 +425,11 @@ impl RotaryParams {
             self.pendulum_inertia_kg_m2,
         );
         let torque = self.torque_per_volt * self.saturate(volts)
-            - (self.back_emf_damping + self.arm_damping) * theta_dot
+            - (self.back_emf_damping + self.arm_damping_n_m_s_rad) * theta_dot
             + friction_n_m;
         let arm_rhs = torque - b * sin * alpha_dot * alpha_dot;
-        let pendulum_rhs = self.gravity_torque_n_m * sin - self.pendulum_damping * alpha_dot;
+        let pendulum_rhs =
+            self.gravity_torque_n_m * sin - self.pendulum_damping_n_m_s_rad * alpha_dot;
         let det = a * c - b * b * cos * cos;
         [
             theta_dot,
@@ -321,7 +447,8 @@ impl RotaryParams {
     /// The derivative while static friction holds the arm: only the pendulum moves.
     fn derivative_arm_held(&self, s: &State) -> State {
         let [_, alpha, _, alpha_dot] = *s;
-        let accel = (self.gravity_torque_n_m * alpha.sin() - self.pendulum_damping * alpha_dot)
+        let accel = (self.gravity_torque_n_m * alpha.sin()
+            - self.pendulum_damping_n_m_s_rad * alpha_dot)
             / self.pendulum_inertia_kg_m2;
         [0.0, alpha_dot, 0.0, accel]
     }
@@ -345,15 +472,25 @@ impl RotaryParams {
             self.gravity_torque_n_m,
         );
         let det = a * c - b * b;
-        let arm_damping = self.back_emf_damping + self.arm_damping;
+        let arm_damping_n_m_s_rad = self.back_emf_damping + self.arm_damping_n_m_s_rad;
         let e = self.torque_per_volt;
-        let bp = self.pendulum_damping;
+        let bp = self.pendulum_damping_n_m_s_rad;
         (
             [
                 [0.0, 0.0, 1.0, 0.0],
                 [0.0, 0.0, 0.0, 1.0],
-                [0.0, b * d / det, -c * arm_damping / det, -b * bp / det],
-                [0.0, a * d / det, -b * arm_damping / det, -a * bp / det],
+                [
+                    0.0,
+                    b * d / det,
+                    -c * arm_damping_n_m_s_rad / det,
+                    -b * bp / det,
+                ],
+                [
+                    0.0,
+                    a * d / det,
+                    -b * arm_damping_n_m_s_rad / det,
+                    -a * bp / det,
+                ],
             ],
             [0.0, 0.0, c * e / det, b * e / det],
         )
@@ -549,7 +686,7 @@ mod test {
             + p.pendulum_inertia_kg_m2 * p.pendulum_mass_kg * p.arm_length_m.powi(2);
         let mlr = p.pendulum_mass_kg * p.pendulum_com_m * p.arm_length_m;
         let c = p.pendulum_inertia_kg_m2 + p.pendulum_mass_kg * p.pendulum_com_m.powi(2);
-        let g = p.torque_constant * p.back_emf_constant;
+        let g = p.torque_constant_n_m_a * p.back_emf_v_s_rad;
         let rel = |x: f64, y: f64| ((x - y) / y).abs();
         let (m, l, r) = (p.pendulum_mass_kg, p.pendulum_com_m, p.arm_length_m);
         let arm = p.arm_inertia_kg_m2 + m * r * r;
@@ -557,8 +694,13 @@ mod test {
         assert!(rel(a[3][1], m * l * p.gravity_m_s2 * arm / jt) < 1e-12);
         assert!(rel(a[3][2], -mlr * g / (jt * p.resistance_ohm)) < 1e-12);
         assert!(rel(a[2][2], -c * g / (jt * p.resistance_ohm)) < 1e-12);
-        assert!(rel(b[2], c * p.torque_constant / (jt * p.resistance_ohm)) < 1e-12);
-        assert!(rel(b[3], mlr * p.torque_constant / (jt * p.resistance_ohm)) < 1e-12);
+        assert!(rel(b[2], c * p.torque_constant_n_m_a / (jt * p.resistance_ohm)) < 1e-12);
+        assert!(
+            rel(
+                b[3],
+                mlr * p.torque_constant_n_m_a / (jt * p.resistance_ohm)
+            ) < 1e-12
+        );
     }
 
     #[test]
@@ -596,40 +738,6 @@ mod test {
                 );
             }
             assert!((b[i] - printed_b[i]).abs() < 0.005, "B[{i}] = {}", b[i]);
-        }
-    }
-
-    #[test]
-    fn linearisations_match_the_design_crate() {
-        // The design crate's `rotary` is the printed matrix: agreement to half a printed digit
-        // (0.0005 in A's third column, 0.005 elsewhere).
-        let printed = design::Plant::rotary();
-        let p = RotaryParams::printed();
-        let (a, b) = numerical_jacobian(|s, u| p.derivative(s, u), &[0.0; 4], 0.0, 1e-6);
-        for (i, row) in a.iter().enumerate() {
-            for (j, entry) in row.iter().enumerate() {
-                let half_digit = if j == 2 { 0.0005 } else { 0.005 };
-                let want = printed.a[(i, j)];
-                assert!((entry - want).abs() < half_digit, "A[{i}][{j}] = {entry}");
-            }
-            assert!(
-                (b[i] - printed.b[(i, 0)]).abs() < 0.005,
-                "B[{i}] = {}",
-                b[i]
-            );
-        }
-        // Its `rotary_physical` and ours come from the same table: agreement to round-off.
-        let physical = design::Plant::rotary_physical(design::RotaryParams::default())
-            .expect("document 001's table");
-        let p = RotaryParams::physical();
-        let (a, b) = numerical_jacobian(|s, u| p.derivative(s, u), &[0.0; 4], 0.0, 1e-6);
-        let close = |x: f64, y: f64| (x - y).abs() < 1e-6 * y.abs().max(1.0);
-        for (i, row) in a.iter().enumerate() {
-            for (j, entry) in row.iter().enumerate() {
-                let want = physical.a[(i, j)];
-                assert!(close(*entry, want), "A[{i}][{j}] = {entry} vs {want}");
-            }
-            assert!(close(b[i], physical.b[(i, 0)]), "B[{i}]");
         }
     }
 
@@ -749,5 +857,60 @@ mod test {
             reached |= plant.step(0.0, 1e-3).beyond_limit;
         }
         assert!(reached);
+    }
+
+    #[test]
+    fn an_unchanged_table_leaves_the_model_bit_for_bit() {
+        let table = RotaryPhysical::document_001();
+        for spec in [
+            RotarySpec::default(),
+            RotarySpec {
+                model: RotaryModel::Physical,
+                breakaway_voltage_v: 1.83,
+                ..RotarySpec::default()
+            },
+        ] {
+            let p = spec.params();
+            assert_eq!(p.with_physical_change(&table, &table), p);
+        }
+    }
+
+    #[test]
+    fn a_changed_table_moves_the_lumped_numbers() {
+        let table = RotaryPhysical::document_001();
+        let changed = RotaryPhysical {
+            back_emf_v_s_rad: 0.04,
+            pendulum_inertia_kg_m2: 2.0e-4,
+            pendulum_com_m: 0.16,
+            arm_damping_n_m_s_rad: 1e-4,
+            ..table
+        };
+        // The physical model becomes the changed table's, to round-off.
+        let physical = RotaryParams::physical().with_physical_change(&table, &changed);
+        let want = RotaryParams::from_physical(&changed);
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * y.abs().max(1e-12);
+        assert!(close(
+            physical.pendulum_inertia_kg_m2,
+            want.pendulum_inertia_kg_m2
+        ));
+        assert!(close(physical.coupling_kg_m2, want.coupling_kg_m2));
+        assert!(close(physical.gravity_torque_n_m, want.gravity_torque_n_m));
+        assert!(close(physical.back_emf_damping, want.back_emf_damping));
+        assert_eq!(physical.arm_damping_n_m_s_rad, 1e-4);
+        // The printed model takes the same differences on top of its fit.
+        let printed = RotaryParams::printed();
+        let moved = printed.with_physical_change(&table, &changed);
+        let e = printed.torque_per_volt;
+        assert!(close(
+            moved.back_emf_damping - printed.back_emf_damping,
+            e * (0.04 - 0.03334)
+        ));
+        let m = table.pendulum_mass_kg;
+        assert!(close(
+            moved.gravity_torque_n_m - printed.gravity_torque_n_m,
+            m * table.gravity_m_s2 * (0.16 - 0.153)
+        ));
+        assert_eq!(moved.voltage_limit_v, printed.voltage_limit_v);
+        assert_eq!(moved.torque_per_volt, printed.torque_per_volt);
     }
 }

@@ -7,8 +7,12 @@
 //! velocity-servoed linear motor, Ts = 10 ms). A program reads the sections it needs and
 //! ignores the rest, so the same file serves the whole rig.
 //!
-//! This crate parses and validates; its only I/O is [`Config::load`] reading the one file a
-//! program was given with `--config`.
+//! The plant tables are the `plant` crate's parameter types. `[plant]` is the controller's
+//! nominal model; `[truth]` says where the emulated rig differs from it, and
+//! [`Config::true_plant`] / [`Config::simulator`] resolve the two into what the emulators run.
+//!
+//! This crate parses, validates and resolves; its only I/O is [`Config::load`] reading the one
+//! file a program was given with `--config`.
 
 use std::fmt;
 
@@ -27,6 +31,7 @@ pub struct Config {
     pub catalogue: protocol::catalogue::Catalogue,
     pub timing: TimingConfig,
     pub plant: PlantConfig,
+    pub truth: TruthConfig,
     pub drive: DriveConfig,
     pub encoders: EncoderConfig,
     pub controller: ControllerConfig,
@@ -40,6 +45,7 @@ impl Default for Config {
             catalogue: protocol::catalogue::Catalogue::default(),
             timing: TimingConfig::default(),
             plant: PlantConfig::default(),
+            truth: TruthConfig::default(),
             drive: DriveConfig::default(),
             encoders: EncoderConfig::default(),
             controller: ControllerConfig::default(),
@@ -125,103 +131,167 @@ pub enum PlantKind {
     Rotary,
 }
 
-/// The plant (true physics in the emulator; nominal model in the controller's design).
+/// The plant: the controller's nominal model, and the emulated truth wherever `[truth]` does
+/// not say otherwise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {
     pub kind: PlantKind,
-    pub cart: CartPlant,
-    pub rotary: RotaryPlant,
+    /// Document 000's cart pendulum.
+    pub cart: plant::CartParams,
+    /// Document 001's rotary (Furuta) pendulum.
+    pub rotary: plant::RotarySpec,
 }
 
-/// How the pendulum on the cart is modelled in the emulator.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum PendulumModel {
-    /// Point mass at distance l from the pivot (document 000, eq. 4).
-    #[default]
-    PointMass,
-    /// Uniform rigid rod whose centre of mass is at l (length 2·l), with its own inertia.
-    Rod,
-}
-
-/// Document 000's cart pendulum.
+/// What the emulated rig really is where it differs from the `[plant]` model (`[truth]`).
+///
+/// The emulators run the truth, the controller designs with the model, so that a controller
+/// can be tried against a rig it was not told about. Every plant key is optional and defaults
+/// to the model's value; the directions default to +1 (the rig counts and moves the way the
+/// model's axes point).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct CartPlant {
-    /// Pivot to centre of mass, in m (l).
-    pub length_m: f64,
-    /// Velocity servo time constant T, in s.
-    pub servo_time_constant_s: f64,
-    /// Velocity servo gain K, in (m/s) per volt-equivalent of command.
-    pub servo_gain: f64,
-    /// Gravity g, in m/s².
-    pub gravity_m_s2: f64,
-    /// Pendulum mass, in kg (only the rod model and the reaction-free servo use it).
-    pub pendulum_mass_kg: f64,
-    /// Pendulum model used by the emulator.
-    pub pendulum_model: PendulumModel,
-    /// Viscous pivot friction, in 1/s (φ̈ gets −c·φ̇); 0 = frictionless.
-    pub pivot_friction_per_s: f64,
-    /// Rail travel limit, in m (±): beyond it the drive faults with EMCY 0xFF00.
-    pub rail_limit_m: f64,
-    /// Command saturation, in volt-equivalent (±).
-    pub command_limit: f64,
-    /// Servo velocity saturation, in m/s (±).
-    pub velocity_limit_m_s: f64,
-    /// Servo acceleration saturation, in m/s² (±).
-    pub acceleration_limit_m_s2: f64,
+pub struct TruthConfig {
+    /// Counting direction of the cart (arm) encoder: 1 = counts rise with x (θ), −1 = they fall.
+    pub cart_encoder_direction: i8,
+    /// Counting direction of the pendulum encoder: 1 = counts rise with φ (α), −1 = they fall.
+    pub pendulum_encoder_direction: i8,
+    /// Direction of the drive against the rig's axis: −1 = a positive command moves the cart
+    /// (arm) towards −x (−θ). The drive's own position and velocity actual values count the
+    /// motor's way, so they keep the command's sign.
+    pub drive_direction: i8,
+    /// Document 000's cart.
+    pub cart: CartTruth,
+    /// Document 001's rotary pendulum.
+    pub rotary: RotaryTruth,
 }
 
-impl Default for CartPlant {
+impl Default for TruthConfig {
     fn default() -> Self {
-        CartPlant {
-            length_m: 0.225,
-            servo_time_constant_s: 0.01,
-            servo_gain: 1.0,
-            gravity_m_s2: 9.81,
-            pendulum_mass_kg: 0.26,
-            pendulum_model: PendulumModel::PointMass,
-            pivot_friction_per_s: 0.0,
-            rail_limit_m: 0.5,
-            command_limit: 10.0,
-            velocity_limit_m_s: 3.0,
-            acceleration_limit_m_s2: 60.0,
+        TruthConfig {
+            cart_encoder_direction: 1,
+            pendulum_encoder_direction: 1,
+            drive_direction: 1,
+            cart: CartTruth::default(),
+            rotary: RotaryTruth::default(),
         }
     }
 }
 
-/// Which linear model of the rotary plant is "the" model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum RotaryModel {
-    /// Document 001's printed numeric A, B (the model of record).
-    #[default]
-    Printed,
-    /// Derived from document 001's physical parameters (does not match the printed A, B).
-    Physical,
-}
-
-/// Document 001's rotary (Furuta) pendulum.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The true cart where it differs from `[plant.cart]` (`[truth.cart]`); absent = the model's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
-pub struct RotaryPlant {
-    pub model: RotaryModel,
-    /// Voltage saturation, in V (±).
-    pub voltage_limit_v: f64,
-    /// Static friction breakaway voltage of the arm, in V (0 = none; the document measured 1.83).
-    pub breakaway_voltage_v: f64,
-    /// Arm travel limit, in rad (±): beyond it the drive faults with EMCY 0xFF00.
-    pub arm_limit_rad: f64,
+pub struct CartTruth {
+    /// Velocity servo time constant T, in s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub servo_time_constant_s: Option<f64>,
+    /// Velocity servo gain K, in (m/s) per volt-equivalent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub servo_gain: Option<f64>,
+    /// Constant offset of the drive's velocity demand, in m/s (document 000's offset; the model
+    /// has none): the servo follows `K·(u + b/K_model)`, so a drive of nominal gain moves this
+    /// much faster than commanded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub velocity_bias_m_s: Option<f64>,
+    /// Pivot to centre of mass, in m (l).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub length_m: Option<f64>,
+    /// Viscous pivot friction, in 1/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pivot_friction_per_s: Option<f64>,
 }
 
-impl Default for RotaryPlant {
-    fn default() -> Self {
-        RotaryPlant {
-            model: RotaryModel::Printed,
-            voltage_limit_v: 10.0,
-            breakaway_voltage_v: 0.0,
-            arm_limit_rad: 3.0,
+impl CartTruth {
+    /// The true cart: `model` with every given value in its place.
+    pub fn apply(&self, model: &plant::CartParams) -> plant::CartParams {
+        plant::CartParams {
+            servo_time_constant_s: self
+                .servo_time_constant_s
+                .unwrap_or(model.servo_time_constant_s),
+            servo_gain: self.servo_gain.unwrap_or(model.servo_gain),
+            length_m: self.length_m.unwrap_or(model.length_m),
+            pivot_friction_per_s: self
+                .pivot_friction_per_s
+                .unwrap_or(model.pivot_friction_per_s),
+            ..*model
+        }
+    }
+
+    /// The true servo's command offset, in volt-equivalent: the velocity bias over the model's
+    /// gain, the gain the drive converts velocity demands with.
+    pub fn command_bias(&self, model: &plant::CartParams) -> f64 {
+        self.velocity_bias_m_s.unwrap_or(0.0) / model.servo_gain
+    }
+}
+
+/// The true rotary pendulum where it differs from document 001's physical table
+/// (`[truth.rotary]`); absent = the model's.
+///
+/// The values are read against the table; the model (printed or physical) moves by the
+/// difference each makes to its lumped numbers ([`plant::RotaryParams::with_physical_change`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RotaryTruth {
+    /// K_m: back-EMF constant, in V·s/rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub back_emf_v_s_rad: Option<f64>,
+    /// K_t: motor torque constant, in N·m/A.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_constant_n_m_a: Option<f64>,
+    /// B_r: viscous damping of the arm, in N·m·s/rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_damping_n_m_s_rad: Option<f64>,
+    /// J_eq: arm inertia about the motor axis, in kg·m².
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_inertia_kg_m2: Option<f64>,
+    /// J_p: pendulum inertia about its pivot, in kg·m².
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pendulum_inertia_kg_m2: Option<f64>,
+    /// l_p: pendulum pivot to centre of mass, in m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pendulum_com_m: Option<f64>,
+    /// B_p: viscous damping of the pendulum, in N·m·s/rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pendulum_damping_n_m_s_rad: Option<f64>,
+    /// Static friction breakaway voltage of the arm, in V.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub breakaway_voltage_v: Option<f64>,
+}
+
+impl RotaryTruth {
+    /// The true physical table: `table` with every given value in its place.
+    pub fn apply_to_table(&self, table: &plant::RotaryPhysical) -> plant::RotaryPhysical {
+        plant::RotaryPhysical {
+            back_emf_v_s_rad: self.back_emf_v_s_rad.unwrap_or(table.back_emf_v_s_rad),
+            torque_constant_n_m_a: self
+                .torque_constant_n_m_a
+                .unwrap_or(table.torque_constant_n_m_a),
+            arm_damping_n_m_s_rad: self
+                .arm_damping_n_m_s_rad
+                .unwrap_or(table.arm_damping_n_m_s_rad),
+            arm_inertia_kg_m2: self.arm_inertia_kg_m2.unwrap_or(table.arm_inertia_kg_m2),
+            pendulum_inertia_kg_m2: self
+                .pendulum_inertia_kg_m2
+                .unwrap_or(table.pendulum_inertia_kg_m2),
+            pendulum_com_m: self.pendulum_com_m.unwrap_or(table.pendulum_com_m),
+            pendulum_damping_n_m_s_rad: self
+                .pendulum_damping_n_m_s_rad
+                .unwrap_or(table.pendulum_damping_n_m_s_rad),
+            ..*table
+        }
+    }
+
+    /// The true rotary plant's lumped parameters: `model` moved by the table's changes.
+    pub fn apply(&self, model: &plant::RotarySpec) -> plant::RotaryParams {
+        let table = model.physical();
+        let params = model
+            .params()
+            .with_physical_change(&table, &self.apply_to_table(&table));
+        plant::RotaryParams {
+            breakaway_voltage_v: self
+                .breakaway_voltage_v
+                .unwrap_or(params.breakaway_voltage_v),
+            ..params
         }
     }
 }
@@ -252,10 +322,6 @@ pub struct DriveConfig {
     /// a slow machine (a software-emulated VM) keeps up with 5 or 10. The encoders extrapolate
     /// the latest state to their sampling instant either way.
     pub plant_state_every: u32,
-    /// Constant velocity bias added to the servo command, in m/s (document 000's offset).
-    pub velocity_bias_m_s: f64,
-    /// True servo gain over the nominal one (1.3 = the servo is 30 % stronger than designed).
-    pub servo_gain_factor: f64,
     /// Quick-stop deceleration (0x6085), in m/s².
     pub quick_stop_decel_m_s2: f64,
     /// Profile acceleration and deceleration (0x6083/0x6084), in m/s².
@@ -268,8 +334,6 @@ impl Default for DriveConfig {
             mode: DriveMode::CyclicSynchronousVelocity,
             physics_rate_hz: 1000.0,
             plant_state_every: 1,
-            velocity_bias_m_s: 0.0,
-            servo_gain_factor: 1.0,
             quick_stop_decel_m_s2: 20.0,
             profile_accel_m_s2: 1000.0,
         }
@@ -559,6 +623,42 @@ impl Config {
         toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot print: {e}\n"))
     }
 
+    /// The plant the emulators run, at the scenario's initial state: the `[plant]` model with
+    /// `[truth]` applied.
+    pub fn true_plant(&self) -> plant::Plant {
+        let scenario = &self.scenario;
+        let angle = scenario.initial_angle_deg.to_radians();
+        match self.plant.kind {
+            PlantKind::Cart => {
+                let model = &self.plant.cart;
+                let cart = plant::CartPlant::new(
+                    self.truth.cart.apply(model),
+                    [scenario.initial_position, 0.0, angle, 0.0],
+                );
+                plant::Plant::Cart(cart.with_command_bias(self.truth.cart.command_bias(model)))
+            }
+            PlantKind::Rotary => plant::Plant::Rotary(plant::RotaryPlant::new(
+                self.truth.rotary.apply(&self.plant.rotary),
+                [scenario.initial_position, angle, 0.0, 0.0],
+            )),
+        }
+    }
+
+    /// The emulated physics: the true plant stepped at `drive.physics_rate_hz`, with the
+    /// scenario's kicks.
+    pub fn simulator(&self) -> plant::Simulator {
+        let kicks = self
+            .scenario
+            .kicks
+            .iter()
+            .map(|k| plant::ScheduledKick {
+                at_s: k.at_s,
+                delta_rad_s: k.delta_rad_s,
+            })
+            .collect();
+        plant::Simulator::new(self.true_plant(), 1.0 / self.drive.physics_rate_hz, kicks)
+    }
+
     /// Give a rotary plant what it needs where the file kept the cart's defaults: the vendor
     /// voltage mode, the voltage RPDO and rotary arm encoder of `Catalogue::rotary()`, an arm
     /// reference instead of the cart's 0.1 m step.
@@ -693,7 +793,6 @@ impl Config {
                 self.plant.rotary.arm_limit_rad,
             ),
             ("drive.physics_rate_hz", self.drive.physics_rate_hz),
-            ("drive.servo_gain_factor", self.drive.servo_gain_factor),
             (
                 "drive.quick_stop_decel_m_s2",
                 self.drive.quick_stop_decel_m_s2,
@@ -723,6 +822,7 @@ impl Config {
             "plant.rotary.breakaway_voltage_v = {}: must be >= 0",
             self.plant.rotary.breakaway_voltage_v
         );
+        self.validate_truth()?;
         ensure!(
             self.drive.physics_rate_hz * t.sample_period_s >= 1.0,
             "drive.physics_rate_hz = {}: must be at least one step per sample period ({} s)",
@@ -800,6 +900,86 @@ impl Config {
                 self.drive.mode
             )));
         }
+        Ok(())
+    }
+}
+
+impl Config {
+    /// Check `[truth]` as the model's values are checked.
+    fn validate_truth(&self) -> Result<(), ConfigError> {
+        let truth = &self.truth;
+        for (name, v) in [
+            ("truth.cart_encoder_direction", truth.cart_encoder_direction),
+            (
+                "truth.pendulum_encoder_direction",
+                truth.pendulum_encoder_direction,
+            ),
+            ("truth.drive_direction", truth.drive_direction),
+        ] {
+            ensure!(v == 1 || v == -1, "{name} = {v}: must be 1 or -1");
+        }
+        let (c, r) = (&truth.cart, &truth.rotary);
+        let positive = [
+            ("truth.cart.servo_time_constant_s", c.servo_time_constant_s),
+            ("truth.cart.servo_gain", c.servo_gain),
+            ("truth.cart.length_m", c.length_m),
+            (
+                "truth.rotary.torque_constant_n_m_a",
+                r.torque_constant_n_m_a,
+            ),
+            ("truth.rotary.arm_inertia_kg_m2", r.arm_inertia_kg_m2),
+            (
+                "truth.rotary.pendulum_inertia_kg_m2",
+                r.pendulum_inertia_kg_m2,
+            ),
+            ("truth.rotary.pendulum_com_m", r.pendulum_com_m),
+        ];
+        for (name, v) in positive {
+            if let Some(v) = v {
+                ensure!(
+                    v.is_finite() && v > 0.0,
+                    "{name} = {v}: must be a finite number > 0"
+                );
+            }
+        }
+        let non_negative = [
+            ("truth.cart.pivot_friction_per_s", c.pivot_friction_per_s),
+            ("truth.rotary.back_emf_v_s_rad", r.back_emf_v_s_rad),
+            (
+                "truth.rotary.arm_damping_n_m_s_rad",
+                r.arm_damping_n_m_s_rad,
+            ),
+            (
+                "truth.rotary.pendulum_damping_n_m_s_rad",
+                r.pendulum_damping_n_m_s_rad,
+            ),
+            ("truth.rotary.breakaway_voltage_v", r.breakaway_voltage_v),
+        ];
+        for (name, v) in non_negative {
+            if let Some(v) = v {
+                ensure!(
+                    v.is_finite() && v >= 0.0,
+                    "{name} = {v}: must be a finite number >= 0"
+                );
+            }
+        }
+        if let Some(v) = c.velocity_bias_m_s {
+            ensure!(
+                v.is_finite(),
+                "truth.cart.velocity_bias_m_s = {v}: must be finite"
+            );
+        }
+        // The printed model moved by the table's changes must still be a mechanism: a
+        // positive-definite mass matrix.
+        let p = r.apply(&self.plant.rotary);
+        let det = p.arm_inertia_kg_m2 * p.pendulum_inertia_kg_m2 - p.coupling_kg_m2.powi(2);
+        ensure!(
+            p.arm_inertia_kg_m2 > 0.0 && det.is_finite() && det > 0.0,
+            "truth.rotary: a = {}, b = {}, c = {} kg·m²: the true inertias must give a·c > b² (a positive-definite mass matrix)",
+            p.arm_inertia_kg_m2,
+            p.coupling_kg_m2,
+            p.pendulum_inertia_kg_m2
+        );
         Ok(())
     }
 }
@@ -897,6 +1077,162 @@ mod test {
         let err =
             Config::from_toml_str("[scenario.bus_faults]\ndrop_probability = 1.5\n").unwrap_err();
         assert!(err.0.contains("drop_probability = 1.5"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod truth {
+    use super::*;
+
+    fn cart_params(config: &Config) -> (plant::CartParams, f64) {
+        match config.true_plant() {
+            plant::Plant::Cart(c) => (*c.params(), c.command_bias()),
+            plant::Plant::Rotary(_) => panic!("the cart was configured"),
+        }
+    }
+
+    #[test]
+    fn absent_truth_is_the_model() {
+        let config = Config::default();
+        assert_eq!(cart_params(&config), (config.plant.cart, 0.0));
+        // A changed model changes the truth with it.
+        let config =
+            Config::from_toml_str("[plant.cart]\nservo_gain = 2.0\nlength_m = 0.3\n").unwrap();
+        let (truth, _) = cart_params(&config);
+        assert_eq!((truth.servo_gain, truth.length_m), (2.0, 0.3));
+        let rotary = Config::from_toml_str("[plant]\nkind = \"rotary\"\n").unwrap();
+        let plant::Plant::Rotary(r) = rotary.true_plant() else {
+            panic!("rotary configured")
+        };
+        assert_eq!(*r.params(), rotary.plant.rotary.params());
+    }
+
+    #[test]
+    fn cart_truth_reaches_the_emulated_plant_and_not_the_model() {
+        let config = Config::from_toml_str(
+            "[truth.cart]\nservo_time_constant_s = 0.025\nservo_gain = 0.8\nvelocity_bias_m_s = 0.03\n\
+             length_m = 0.3\npivot_friction_per_s = 0.1\n",
+        )
+        .unwrap();
+        assert_eq!(config.plant.cart, plant::CartParams::document_000());
+        let (truth, bias) = cart_params(&config);
+        assert_eq!(
+            truth,
+            plant::CartParams {
+                servo_time_constant_s: 0.025,
+                servo_gain: 0.8,
+                length_m: 0.3,
+                pivot_friction_per_s: 0.1,
+                ..plant::CartParams::document_000()
+            }
+        );
+        // The bias is a velocity demand offset, converted with the model's gain.
+        assert_eq!(bias, 0.03);
+        let config = Config::from_toml_str(
+            "[plant.cart]\nservo_gain = 2.0\n[truth.cart]\nvelocity_bias_m_s = 0.03\n",
+        )
+        .unwrap();
+        assert_eq!(cart_params(&config).1, 0.015);
+        assert_eq!(config.simulator().step_s(), 1e-3);
+    }
+
+    #[test]
+    fn rotary_truth_moves_the_lumped_model() {
+        let config = Config::from_toml_str(
+            "[plant]\nkind = \"rotary\"\n[truth.rotary]\nback_emf_v_s_rad = 0.04\n\
+             breakaway_voltage_v = 1.83\n",
+        )
+        .unwrap();
+        let plant::Plant::Rotary(r) = config.true_plant() else {
+            panic!("rotary configured")
+        };
+        let model = config.plant.rotary.params();
+        let p = r.params();
+        assert_eq!(p.breakaway_voltage_v, 1.83);
+        assert_eq!(model.breakaway_voltage_v, 0.0);
+        let want = model.back_emf_damping + model.torque_per_volt * (0.04 - 0.03334);
+        assert!((p.back_emf_damping - want).abs() < 1e-15, "{p:?}");
+        assert_eq!(p.arm_inertia_kg_m2, model.arm_inertia_kg_m2);
+    }
+
+    #[test]
+    fn truth_values_are_checked_and_named() {
+        for (text, message) in [
+            (
+                "[truth.cart]\nservo_gain = -1\n",
+                "truth.cart.servo_gain = -1: must be a finite number > 0",
+            ),
+            (
+                "[truth.cart]\nservo_time_constant_s = 0\n",
+                "truth.cart.servo_time_constant_s = 0: must be a finite number > 0",
+            ),
+            (
+                "[truth.cart]\nlength_m = nan\n",
+                "truth.cart.length_m = NaN: must be a finite number > 0",
+            ),
+            (
+                "[truth.cart]\npivot_friction_per_s = -0.1\n",
+                "truth.cart.pivot_friction_per_s = -0.1: must be a finite number >= 0",
+            ),
+            (
+                "[truth.cart]\nvelocity_bias_m_s = inf\n",
+                "truth.cart.velocity_bias_m_s = inf: must be finite",
+            ),
+            (
+                "[truth]\ncart_encoder_direction = 0\n",
+                "truth.cart_encoder_direction = 0: must be 1 or -1",
+            ),
+            (
+                "[truth]\npendulum_encoder_direction = 2\n",
+                "truth.pendulum_encoder_direction = 2: must be 1 or -1",
+            ),
+            (
+                "[truth]\ndrive_direction = -2\n",
+                "truth.drive_direction = -2: must be 1 or -1",
+            ),
+            (
+                "[truth.rotary]\ntorque_constant_n_m_a = 0\n",
+                "truth.rotary.torque_constant_n_m_a = 0: must be a finite number > 0",
+            ),
+            (
+                "[truth.rotary]\npendulum_damping_n_m_s_rad = -1\n",
+                "truth.rotary.pendulum_damping_n_m_s_rad = -1: must be a finite number >= 0",
+            ),
+            (
+                "[truth.rotary]\npendulum_com_m = 1e-6\npendulum_inertia_kg_m2 = 1e-12\n",
+                "the true inertias must give a·c > b²",
+            ),
+        ] {
+            let err = Config::from_toml_str(text).unwrap_err();
+            assert!(err.0.contains(message), "{text:?}: {err}");
+        }
+        let err = Config::from_toml_str("[truth.cart]\nservo_gain_factor = 1.3\n").unwrap_err();
+        assert!(err.0.contains("servo_gain_factor"), "{err}");
+        let ok = Config::from_toml_str(
+            "[truth]\ncart_encoder_direction = -1\npendulum_encoder_direction = -1\n\
+             drive_direction = -1\n",
+        )
+        .unwrap();
+        assert_eq!(ok.truth.drive_direction, -1);
+    }
+
+    #[test]
+    fn the_old_drive_deviation_keys_are_gone() {
+        for key in ["velocity_bias_m_s", "servo_gain_factor"] {
+            let err = Config::from_toml_str(&format!("[drive]\n{key} = 1.0\n")).unwrap_err();
+            assert!(err.0.contains(key), "{err}");
+        }
+    }
+
+    #[test]
+    fn printed_truth_parses_back() {
+        let config = Config::from_toml_str(
+            "[truth]\ndrive_direction = -1\n[truth.cart]\nservo_gain = 0.8\n",
+        )
+        .unwrap();
+        let text = config.to_toml_string();
+        assert!(text.contains("[truth.cart]\nservo_gain = 0.8\n"), "{text}");
+        assert_eq!(Config::from_toml_str(&text).unwrap(), config);
     }
 }
 

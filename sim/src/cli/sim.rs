@@ -47,10 +47,12 @@ pub struct Args {
     /// Integral action on the position (LQI).
     #[arg(long)]
     pub integral: bool,
-    /// Constant velocity bias of the servo, in m/s.
+    /// Constant offset of the emulated drive's velocity demand, in m/s
+    /// (sets `truth.cart.velocity_bias_m_s`).
     #[arg(long, value_name = "M_S")]
     pub bias: Option<f64>,
-    /// True servo gain over the nominal one.
+    /// The emulated servo's gain over the model's (sets `truth.cart.servo_gain` to
+    /// `plant.cart.servo_gain` times F).
     #[arg(long, value_name = "F")]
     pub gain_factor: Option<f64>,
     /// Initial pendulum angle from upright, in degrees.
@@ -140,10 +142,10 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
         config.controller.integral = true;
     }
     if let Some(b) = args.bias {
-        config.drive.velocity_bias_m_s = b;
+        config.truth.cart.velocity_bias_m_s = Some(b);
     }
     if let Some(g) = args.gain_factor {
-        config.drive.servo_gain_factor = g;
+        config.truth.cart.servo_gain = Some(config.plant.cart.servo_gain * g);
     }
     if args.swing_up {
         config.controller.swing_up = true;
