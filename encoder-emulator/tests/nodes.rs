@@ -130,6 +130,44 @@ fn quantisation_relative_to_power_on() {
 }
 
 #[test]
+fn a_reversed_mounting_in_the_truth_flips_the_counts_sent() {
+    let moves = [
+        (0.2, 0.0),
+        (0.223_45, 6.5 * COUNT_RAD),
+        (0.1, -PI / 2.0),
+        (0.2 + 10e-6, COUNT_RAD),
+    ];
+    let counts = |edit: fn(&mut Config)| -> Vec<(i32, i32)> {
+        let mut emu = operational(&setup_with(edit), 0.2, 0.0);
+        let mut out = Vec::new();
+        for (k, (x, phi)) in moves.iter().enumerate() {
+            let t = 10 * k as u64;
+            emu.on_plant_state(ms(t + 5), &state(*x, 0.0, *phi, 0.0));
+            let (cart, pendulum) = sync(&mut emu, ms(t + 10));
+            out.push((cart, pendulum as i32));
+        }
+        out
+    };
+    let upright = counts(|_| {});
+    assert_eq!(
+        upright,
+        vec![(0, 0), (2_345, 6), (-10_000, -1024), (1, 1)],
+        "the model's directions"
+    );
+    // On exact grid lines the floor is symmetric, so a reversed mounting negates the count.
+    let cart_reversed = counts(|c| c.truth.cart_encoder_direction = -1);
+    assert_eq!(
+        cart_reversed,
+        vec![(0, 0), (-2_345, 6), (10_000, -1024), (-1, 1)]
+    );
+    let pendulum_reversed = counts(|c| c.truth.pendulum_encoder_direction = -1);
+    assert_eq!(
+        pendulum_reversed,
+        vec![(0, 0), (2_345, -7), (-10_000, 1024), (1, -1)]
+    );
+}
+
+#[test]
 fn rotary_wrap_around_at_the_total_measuring_range() {
     let setup = Setup::from_config(&Config::default()).unwrap();
     let mut emu = operational(&setup, 0.0, 0.0);

@@ -664,6 +664,40 @@ fn vendor_servo_objects_change_the_plant() {
 }
 
 #[test]
+fn the_truth_sets_the_servo_and_the_motor_direction() {
+    let config = rig::Config::from_toml_str(
+        "[truth]\ndrive_direction = -1\n[truth.cart]\nservo_time_constant_s = 0.025\nservo_gain = 0.8\n",
+    )
+    .unwrap();
+    let mut bench = Bench::new(&config);
+    // The vendor servo objects start at the truth (the gain as a factor over the model's).
+    let f32_of = |answer: [u8; 8]| f32::from_le_bytes(answer[4..8].try_into().unwrap());
+    assert_eq!(f32_of(bench.sdo_read(0x2000, 0)), 0.025);
+    assert_eq!(f32_of(bench.sdo_read(0x2001, 0)), 0.8);
+    bench.enable();
+    bench.rpdo(0x000F, 100_000); // 0.1 m/s, applied at the next SYNC
+    bench.sync();
+    bench.run_for(ms(25));
+    // One time constant after the step: 1 − 1/e of the true gain's 0.08 m/s, towards −x.
+    let v = bench.last().velocity[0];
+    let want = -0.08 * (1.0 - (-1.0f64).exp());
+    assert!((v - want).abs() < 1e-6 * 0.08, "{v} vs {want}");
+    for _ in 0..30 {
+        bench.cycle(100_000);
+    }
+    let truth = bench.last();
+    assert!((truth.velocity[0] + 0.08).abs() < 1e-6, "{truth:?}");
+    assert!(truth.position[0] < -0.02, "{truth:?}");
+    // The drive's own encoder counts the motor's way: velocity and position actual are positive.
+    let answer = bench.sync();
+    let velocity = i32::from_le_bytes(answer[0].data()[2..6].try_into().unwrap());
+    let position = i32::from_le_bytes(answer[1].data()[0..4].try_into().unwrap());
+    assert!((velocity - 80_000).abs() <= 1, "{velocity}");
+    let want = (-truth.position[0] * 1e6).round() as i32;
+    assert!((position - want).abs() <= 1, "{position} vs {want}");
+}
+
+#[test]
 fn pendulum_is_held_until_enabled_and_kicks_count_from_release() {
     let mut config = rig::Config::default();
     config.scenario.initial_angle_deg = 3.0;
