@@ -101,6 +101,23 @@ fn a_bad_config_exits_2_naming_the_value() {
     let out = controller(&["sim", "--step", "abc", "--out", s(&dir)]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--step \"abc\""));
+
+    // The truth is checked like the model, its keys named.
+    let out = controller(&["sim", "--truth", "cart.servo_gain=-1", "--out", s(&dir)]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("truth.cart.servo_gain = -1: must be"), "{err}");
+    let out = controller(&["sim", "--truth", "cart.gain=1", "--out", s(&dir)]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--truth cart.gain=1: truth.cart.gain = 1: "),
+        "{err}"
+    );
+    let out = controller(&["sim", "--gain-factor", "0", "--out", s(&dir)]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("truth.cart.servo_gain = 0: must be"), "{err}");
 }
 
 #[test]

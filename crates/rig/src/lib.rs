@@ -178,6 +178,39 @@ impl Default for TruthConfig {
     }
 }
 
+impl TruthConfig {
+    /// Set one key, written as in the file below `[truth]`: `cart.servo_gain`, `0.8`.
+    ///
+    /// # Errors
+    /// An unknown key or a value of the wrong type, named as `truth.KEY = VALUE`. The range
+    /// is checked with the whole configuration ([`Config::validate`]).
+    pub fn set(&mut self, key: &str, value: &str) -> Result<(), ConfigError> {
+        let bad = |e: String| ConfigError(format!("truth.{key} = {value}: {}", one_line(&e)));
+        let overlay: toml::Table =
+            toml::from_str(&format!("{key} = {value}")).map_err(|e| bad(e.to_string()))?;
+        let mut table = toml::Table::try_from(&*self).map_err(|e| bad(e.to_string()))?;
+        merge_tables(&mut table, overlay);
+        *self = table
+            .try_into()
+            .map_err(|e: toml::de::Error| bad(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// Put every value of `overlay` into `table`, table by table.
+fn merge_tables(table: &mut toml::Table, overlay: toml::Table) {
+    for (key, value) in overlay {
+        match (table.get_mut(&key), value) {
+            (Some(toml::Value::Table(inner)), toml::Value::Table(more)) => {
+                merge_tables(inner, more);
+            }
+            (_, value) => {
+                table.insert(key, value);
+            }
+        }
+    }
+}
+
 /// The true cart where it differs from `[plant.cart]` (`[truth.cart]`); absent = the model's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -1222,6 +1255,32 @@ mod truth {
             let err = Config::from_toml_str(&format!("[drive]\n{key} = 1.0\n")).unwrap_err();
             assert!(err.0.contains(key), "{err}");
         }
+    }
+
+    #[test]
+    fn keys_are_set_one_by_one_as_written_in_the_file() {
+        let mut truth = TruthConfig::default();
+        truth.set("cart.servo_gain", "0.8").unwrap();
+        truth.set("cart.servo_time_constant_s", "0.025").unwrap();
+        truth.set("drive_direction", "-1").unwrap();
+        truth.set("rotary.back_emf_v_s_rad", "0.04").unwrap();
+        assert_eq!(truth.cart.servo_gain, Some(0.8));
+        assert_eq!(truth.cart.servo_time_constant_s, Some(0.025));
+        assert_eq!(truth.drive_direction, -1);
+        assert_eq!(truth.rotary.back_emf_v_s_rad, Some(0.04));
+        let err = truth.set("cart.servo_gain_factor", "1.3").unwrap_err();
+        assert!(
+            err.0.starts_with("truth.cart.servo_gain_factor = 1.3: ")
+                && err.0.contains("unknown field"),
+            "{err}"
+        );
+        let err = truth.set("cart.servo_gain", "fast").unwrap_err();
+        assert!(err.0.starts_with("truth.cart.servo_gain = fast: "), "{err}");
+        assert_eq!(
+            truth.cart.servo_gain,
+            Some(0.8),
+            "a failed set changes nothing"
+        );
     }
 
     #[test]

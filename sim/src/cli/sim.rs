@@ -55,6 +55,10 @@ pub struct Args {
     /// `plant.cart.servo_gain` times F).
     #[arg(long, value_name = "F")]
     pub gain_factor: Option<f64>,
+    /// Set a `[truth]` key of the emulated rig, KEY=VALUE as in the file below `[truth]`, e.g.
+    /// `cart.servo_time_constant_s=0.025` or `cart_encoder_direction=-1` (repeatable).
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub truth: Vec<String>,
     /// Initial pendulum angle from upright, in degrees.
     #[arg(long, value_name = "DEG")]
     pub initial_angle: Option<f64>,
@@ -146,6 +150,15 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
     }
     if let Some(g) = args.gain_factor {
         config.truth.cart.servo_gain = Some(config.plant.cart.servo_gain * g);
+    }
+    for setting in &args.truth {
+        let (key, value) = setting.split_once('=').ok_or_else(|| {
+            Failure::usage(anyhow::anyhow!("--truth {setting:?}: expected KEY=VALUE"))
+        })?;
+        config
+            .truth
+            .set(key.trim(), value.trim())
+            .map_err(|e| Failure::usage(anyhow::anyhow!("--truth {setting}: {e}")))?;
     }
     if args.swing_up {
         config.controller.swing_up = true;
