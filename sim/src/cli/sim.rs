@@ -47,12 +47,18 @@ pub struct Args {
     /// Integral action on the position (LQI).
     #[arg(long)]
     pub integral: bool,
-    /// Constant velocity bias of the servo, in m/s.
+    /// Constant offset of the emulated drive's velocity demand, in m/s
+    /// (sets `truth.cart.velocity_bias_m_s`).
     #[arg(long, value_name = "M_S")]
     pub bias: Option<f64>,
-    /// True servo gain over the nominal one.
+    /// The emulated servo's gain over the model's (sets `truth.cart.servo_gain` to
+    /// `plant.cart.servo_gain` times F).
     #[arg(long, value_name = "F")]
     pub gain_factor: Option<f64>,
+    /// Set a `[truth]` key of the emulated rig, KEY=VALUE as in the file below `[truth]`, e.g.
+    /// `cart.servo_time_constant_s=0.025` or `cart_encoder_direction=-1` (repeatable).
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub truth: Vec<String>,
     /// Initial pendulum angle from upright, in degrees.
     #[arg(long, value_name = "DEG")]
     pub initial_angle: Option<f64>,
@@ -140,10 +146,19 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
         config.controller.integral = true;
     }
     if let Some(b) = args.bias {
-        config.drive.velocity_bias_m_s = b;
+        config.truth.cart.velocity_bias_m_s = Some(b);
     }
     if let Some(g) = args.gain_factor {
-        config.drive.servo_gain_factor = g;
+        config.truth.cart.servo_gain = Some(config.plant.cart.servo_gain * g);
+    }
+    for setting in &args.truth {
+        let (key, value) = setting.split_once('=').ok_or_else(|| {
+            Failure::usage(anyhow::anyhow!("--truth {setting:?}: expected KEY=VALUE"))
+        })?;
+        config
+            .truth
+            .set(key.trim(), value.trim())
+            .map_err(|e| Failure::usage(anyhow::anyhow!("--truth {setting}: {e}")))?;
     }
     if args.swing_up {
         config.controller.swing_up = true;
