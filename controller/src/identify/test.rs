@@ -41,10 +41,10 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
     let mut params = CartParams::document_000();
     params.servo_time_constant_s = truth.time_constant_s;
     params.servo_gain = truth.gain;
-    params.command_bias = truth.bias_m_s / truth.gain;
     params.length_m = truth.length_m;
     params.pivot_friction_per_s = truth.friction_per_s;
-    let mut plant = CartPlant::new(params, [0.0, 0.0, std::f64::consts::PI, 0.0]);
+    let mut plant = CartPlant::new(params, [0.0, 0.0, std::f64::consts::PI, 0.0])
+        .with_command_bias(truth.bias_m_s / truth.gain);
     let nominal = CartParams::document_000();
     let spec = ExperimentSpec::cart(ts, nominal.servo_gain, nominal.length_m, 9.81);
     let mut experiment = Experiment::new(spec);
