@@ -92,6 +92,9 @@ pub struct TimingConfig {
     pub boot_timeout_ms: u32,
     /// Timeout of one SDO transfer, in ms.
     pub sdo_timeout_ms: u32,
+    /// How long the controller gives the drive, once the nodes are started, to reach operation
+    /// enabled, in ms; then it quick-stops the drive and ends the run.
+    pub enable_timeout_ms: u32,
 }
 
 impl Default for TimingConfig {
@@ -103,6 +106,7 @@ impl Default for TimingConfig {
             rpdo_timeout_periods: 3,
             boot_timeout_ms: 5000,
             sdo_timeout_ms: 200,
+            enable_timeout_ms: 5000,
         }
     }
 }
@@ -663,6 +667,10 @@ impl Config {
             t.heartbeat_period_ms
         );
         ensure!(
+            t.enable_timeout_ms > 0,
+            "timing.enable_timeout_ms = 0: must be > 0"
+        );
+        ensure!(
             t.rpdo_timeout_periods >= 1,
             "timing.rpdo_timeout_periods = 0: must be >= 1"
         );
@@ -879,6 +887,15 @@ mod test {
             err.0.starts_with(&format!("--config {}", bad.display())),
             "{err}"
         );
+    }
+
+    #[test]
+    fn enable_timeout_defaults_to_the_boot_timeout_and_must_be_positive() {
+        assert_eq!(Config::default().timing.enable_timeout_ms, 5000);
+        let c = Config::from_toml_str("[timing]\nenable_timeout_ms = 750\n").unwrap();
+        assert_eq!(c.timing.enable_timeout_ms, 750);
+        let err = Config::from_toml_str("[timing]\nenable_timeout_ms = 0\n").unwrap_err();
+        assert!(err.0.contains("timing.enable_timeout_ms = 0"), "{err}");
     }
 
     #[test]
