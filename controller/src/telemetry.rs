@@ -9,30 +9,8 @@ use std::io::{self, Write};
 use std::sync::mpsc;
 use std::thread;
 
-/// What the loop was doing in a cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Phase {
-    /// Bringing the drive to operation enabled (command 0).
-    Enabling,
-    /// Swinging the pendulum up.
-    SwingUp,
-    /// Balancing.
-    Balancing,
-    /// Safe-stopped (command 0, drive quick-stopped or disabled).
-    Stopped,
-}
-
-impl Phase {
-    /// The name used in the CSV.
-    pub fn name(self) -> &'static str {
-        match self {
-            Phase::Enabling => "enabling",
-            Phase::SwingUp => "swing-up",
-            Phase::Balancing => "balancing",
-            Phase::Stopped => "stopped",
-        }
-    }
-}
+/// What the loop was doing in a cycle (a column of every row).
+pub use crate::control::step::Phase;
 
 /// One control cycle.
 #[derive(Debug, Clone, PartialEq)]

@@ -219,6 +219,7 @@ pub async fn run_async(
     let run_options = RunOptions {
         duration: Some(Duration::from_secs_f64(config.scenario.duration_s)),
         dry_run: options.dry_run,
+        ..RunOptions::default()
     };
     // A task like the emulators, not the future the runtime blocks on: the runtime polls that
     // one only between batches of tasks, so the simulated bus would wait for it with a whole
@@ -261,9 +262,8 @@ pub async fn run_async(
     let summary = summarize_truth(
         &rows,
         &truth,
-        report
-            .balancing_started
-            .map(|t| t.saturating_duration_since(created)),
+        // The controller starts with the rig: its loop time 0 is as far from `created`.
+        report.boot_time,
         epoch,
         &plan,
     );

@@ -8,14 +8,16 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use bus::Bus;
+use bus::{Bus, Frame};
 use protocol::NodeId;
-use protocol::catalogue::PdoSettings;
+use protocol::catalogue::{Catalogue, Message, PdoSettings};
 use protocol::od::{self, Index, ObjectAddr};
 use protocol::pdo::MappingEntry;
+use protocol::sdo::SdoData;
+use tokio::time::{Instant, sleep_until};
 
 use super::{Failure, load_config};
-use crate::master::{MasterError, SdoClient};
+use crate::master::sdo::{SdoClient, SdoError, Transfer};
 
 /// Arguments of `controller probe`.
 #[derive(Debug, Clone, clap::Args)]
@@ -111,28 +113,27 @@ pub async fn probe<B: Bus>(
     } else {
         expected.iter().map(|e| e.0).collect()
     };
-    let mut backlog = Vec::new();
     let mut mismatches = Vec::new();
     for id in ids {
-        let mut sdo = SdoClient {
-            bus,
+        let mut sdo = Sdo {
+            bus: &mut *bus,
             catalogue: cat,
             timeout,
-            backlog: &mut backlog,
-            heartbeat: None,
         };
         let found = match read_node(&mut sdo, id).await {
             Ok(f) => Some(f),
-            Err(MasterError::SdoTimeout { .. }) => None,
-            Err(MasterError::Bus { iface, source }) => {
-                return Err(Failure::runtime(anyhow::anyhow!("{iface}: {source}")));
+            Err(ProbeError::Sdo(SdoError::Timeout { .. })) => None,
+            Err(ProbeError::Bus(source)) => {
+                return Err(Failure::runtime(anyhow::anyhow!(
+                    "{}: {source}",
+                    bus.name()
+                )));
             }
             Err(e) => {
                 println!("node {:3}: {e}", id.get());
                 None
             }
         };
-        backlog.clear();
         let want = expected.iter().find(|e| e.0 == id);
         match (&found, want) {
             (None, Some((_, what, _))) => mismatches.push(format!(
@@ -161,12 +162,10 @@ pub async fn probe<B: Bus>(
                             id.get()
                         ));
                     }
-                    let mut sdo = SdoClient {
-                        bus,
+                    let mut sdo = Sdo {
+                        bus: &mut *bus,
                         catalogue: cat,
                         timeout,
-                        backlog: &mut backlog,
-                        heartbeat: None,
                     };
                     let pdos: Vec<(&str, Index, &PdoSettings)> = if *want_profile == 402 {
                         vec![
@@ -208,7 +207,6 @@ pub async fn probe<B: Bus>(
                                 .push(format!("node {}: {name} mapping unreadable: {e}", id.get())),
                         }
                     }
-                    backlog.clear();
                 }
             }
         }
@@ -216,7 +214,62 @@ pub async fn probe<B: Bus>(
     Ok(mismatches)
 }
 
-async fn read_node<B: Bus>(sdo: &mut SdoClient<'_, B>, id: NodeId) -> Result<Found, MasterError> {
+/// Why a probe transfer failed.
+#[derive(Debug, thiserror::Error)]
+enum ProbeError {
+    #[error("{0}")]
+    Sdo(SdoError),
+    #[error("{0}")]
+    Bus(bus::Error),
+}
+
+/// Expedited SDO transfers one at a time over a bus: the master's sans-I/O client, driven here
+/// by the bus and tokio's clock. Frames other than the answer are dropped (the probe starts
+/// nothing, so nothing else concerns it).
+struct Sdo<'a, B: Bus> {
+    bus: &'a mut B,
+    catalogue: &'a Catalogue,
+    timeout: Duration,
+}
+
+impl<B: Bus> Sdo<'_, B> {
+    /// Run `transfer` to its end: the value read (`None` for a write).
+    async fn transfer(&mut self, transfer: Transfer) -> Result<Option<SdoData>, ProbeError> {
+        let started = Instant::now();
+        let since = || Instant::now().saturating_duration_since(started);
+        let mut client = SdoClient::new(self.timeout);
+        let mut frames: Vec<Frame> = Vec::new();
+        let mut done = Vec::new();
+        client.submit(Duration::ZERO, 0, transfer, &mut frames);
+        loop {
+            for frame in frames.drain(..) {
+                self.bus.send(&frame).await.map_err(ProbeError::Bus)?;
+            }
+            if let Some(d) = done.pop() {
+                let d: crate::master::sdo::Done = d;
+                return d.outcome.map_err(ProbeError::Sdo);
+            }
+            let deadline = started + client.next_deadline().unwrap_or(Duration::ZERO);
+            tokio::select! {
+                r = self.bus.recv() => {
+                    let r = r.map_err(ProbeError::Bus)?;
+                    if let Message::SdoResponse { node, response } = self.catalogue.classify(&r.frame) {
+                        done.extend(client.on_response(since(), node, &response, &mut frames));
+                    }
+                }
+                () = sleep_until(deadline) => client.poll(since(), &mut frames, &mut done),
+            }
+        }
+    }
+
+    async fn upload(&mut self, node: NodeId, addr: ObjectAddr) -> Result<SdoData, ProbeError> {
+        let data = self.transfer(Transfer::read(node, addr)).await?;
+        // A read's outcome always carries the value.
+        Ok(data.unwrap_or(SdoData::u32(0)))
+    }
+}
+
+async fn read_node<B: Bus>(sdo: &mut Sdo<'_, B>, id: NodeId) -> Result<Found, ProbeError> {
     let device_type = sdo
         .upload(id, od::DEVICE_TYPE.sub(0))
         .await?
@@ -244,10 +297,10 @@ async fn read_node<B: Bus>(sdo: &mut SdoClient<'_, B>, id: NodeId) -> Result<Fou
 }
 
 async fn read_mapping<B: Bus>(
-    sdo: &mut SdoClient<'_, B>,
+    sdo: &mut Sdo<'_, B>,
     id: NodeId,
     index: Index,
-) -> Result<Vec<u32>, MasterError> {
+) -> Result<Vec<u32>, ProbeError> {
     let count = sdo
         .upload(id, ObjectAddr { index, sub: 0 })
         .await?

@@ -65,7 +65,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             }
             None => Recorder::None,
         };
-        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run };
+        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run, ..RunOptions::default() };
         let outcome = node::run(bus, &config, plan, options, &mut recorder, shutdown_signal()).await;
         recorder.finish().map_err(|e| Failure::runtime(anyhow::anyhow!("telemetry: {e}")))?;
         let report = outcome.map_err(Failure::runtime)?;

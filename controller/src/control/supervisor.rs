@@ -26,6 +26,13 @@ pub enum StopCause {
     NodeRebooted { node: u8 },
     /// The bus went bus-off or the interface failed.
     BusFailure { reason: String },
+    /// The drive did not reach operation enabled in time after the nodes were started.
+    EnableTimeout {
+        node: u8,
+        timeout_ms: u32,
+        /// The drive's last reported state (`None`: it never reported one).
+        state: Option<protocol::cia402::State>,
+    },
 }
 
 impl StopCause {
@@ -46,6 +53,7 @@ impl StopCause {
             StopCause::HeartbeatLost { .. } => "heartbeat-lost",
             StopCause::NodeRebooted { .. } => "node-rebooted",
             StopCause::BusFailure { .. } => "bus-failure",
+            StopCause::EnableTimeout { .. } => "enable-timeout",
         }
     }
 }
@@ -75,6 +83,20 @@ impl fmt::Display for StopCause {
             StopCause::HeartbeatLost { node } => write!(f, "node {node}: heartbeat lost"),
             StopCause::NodeRebooted { node } => write!(f, "node {node}: rebooted"),
             StopCause::BusFailure { reason } => write!(f, "bus failure: {reason}"),
+            StopCause::EnableTimeout {
+                node,
+                timeout_ms,
+                state,
+            } => {
+                write!(
+                    f,
+                    "node {node}: drive did not reach operation enabled within {timeout_ms} ms ("
+                )?;
+                match state {
+                    Some(state) => write!(f, "state {state})"),
+                    None => write!(f, "no statusword)"),
+                }
+            }
         }
     }
 }
