@@ -20,6 +20,8 @@ pub mod nodes;
 mod run;
 pub mod sdo;
 pub mod stop;
+#[cfg(test)]
+mod tests;
 
 use std::time::Duration;
 
@@ -257,6 +259,14 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
     /// Return the receive counters.
     pub fn rx(&self) -> RxCounters {
         self.shared.rx
+    }
+
+    /// Return the stop's cause, once the run is stopping.
+    pub fn stop_cause(&self) -> Option<StopCause> {
+        match &self.stage {
+            Stage::Run(run) => run.stop_cause().cloned(),
+            _ => None,
+        }
     }
 
     /// Handle `frame`, received at `t`; then the timers due at `t`.

@@ -152,6 +152,10 @@ impl Run {
         }
     }
 
+    pub(super) fn stop_cause(&self) -> Option<&StopCause> {
+        self.stop.cause()
+    }
+
     pub(super) fn next_deadline(&self) -> Duration {
         self.compute_deadline
             .map_or(self.next_sync, |d| d.min(self.next_sync))

@@ -1,0 +1,842 @@
+//! The master at millisecond scale: frames and times in, the frames it sends and its reports
+//! out. Nodes are played by hand: boot-ups, SDO answers, TPDOs.
+
+use std::time::Duration;
+
+use bus::Frame;
+use protocol::NodeId;
+use protocol::catalogue::Message;
+use protocol::cia402::{Controlword, State, Statusword};
+use protocol::emcy::{EmcyRepr, ErrorCode};
+use protocol::heartbeat::{HeartbeatRepr, NmtState};
+use protocol::nmt::{NmtCommand, NmtRepr};
+use protocol::od::{self, ObjectAddr};
+use protocol::sdo::{AbortCode, SdoData, SdoRequest, SdoResponse};
+
+use super::boot::Expected;
+use super::{Action, Master, MasterError, Report, RunOptions};
+use crate::control::supervisor::StopCause;
+use crate::telemetry::{Phase, Row};
+
+const DRIVE: u8 = 1;
+const CART: u8 = 2;
+const PENDULUM: u8 = 3;
+
+fn id(n: u8) -> NodeId {
+    NodeId::new(n).unwrap()
+}
+
+fn ms(n: u64) -> Duration {
+    Duration::from_millis(n)
+}
+
+/// The master and everything it did.
+struct Bench {
+    config: rig::Config,
+    master: Master<Frame>,
+    t: Duration,
+    sent: Vec<(Duration, Message)>,
+    rows: Vec<Row>,
+    end: Option<Result<Report, MasterError>>,
+    end_at: Option<Duration>,
+}
+
+impl Bench {
+    fn new(change: impl FnOnce(&mut rig::Config, &mut RunOptions)) -> Bench {
+        let mut config = rig::Config::default();
+        let mut options = RunOptions::default();
+        change(&mut config, &mut options);
+        let plan = crate::plan::plan(&config).unwrap();
+        let master = Master::new(&config, plan, options, "test0");
+        Bench {
+            config,
+            master,
+            t: Duration::ZERO,
+            sent: Vec::new(),
+            rows: Vec::new(),
+            end: None,
+            end_at: None,
+        }
+    }
+
+    fn take(&mut self, actions: Vec<Action<Frame>>) {
+        for a in actions {
+            match a {
+                Action::Send(f) => {
+                    let m = self.config.catalogue.classify(&f);
+                    self.sent.push((self.t, m));
+                }
+                Action::Record(row) => self.rows.push(row),
+                Action::Log(..) => {}
+                Action::End(result) => {
+                    assert!(self.end.is_none(), "the run ended twice");
+                    self.end = Some(result);
+                    self.end_at = Some(self.t);
+                }
+            }
+        }
+    }
+
+    /// Receive `frame` at the current time.
+    fn rx(&mut self, frame: Frame) {
+        let actions: Vec<_> = self.master.handle(self.t, &frame).collect();
+        self.take(actions);
+    }
+
+    fn rx_message(&mut self, message: Message) {
+        let frame = match message {
+            Message::SdoResponse { node, response } => response.to_frame(node),
+            other => self.config.catalogue.encode(&other).unwrap(),
+        };
+        self.rx(frame);
+    }
+
+    /// Let time run to `t`, polling at every deadline on the way.
+    fn run_to(&mut self, t: Duration) {
+        while let Some(d) = self.master.next_deadline().filter(|&d| d <= t) {
+            self.t = self.t.max(d);
+            let actions: Vec<_> = self.master.poll(self.t).collect();
+            self.take(actions);
+        }
+        self.t = self.t.max(t);
+    }
+
+    fn after(&mut self, dt: Duration) {
+        let t = self.t + dt;
+        self.run_to(t);
+    }
+
+    fn boot_up(&mut self, node: u8) {
+        self.rx(HeartbeatRepr {
+            node: id(node),
+            state: NmtState::BootUp,
+        }
+        .to_frame());
+    }
+
+    fn heartbeat(&mut self, node: u8, state: NmtState) {
+        self.rx(HeartbeatRepr {
+            node: id(node),
+            state,
+        }
+        .to_frame());
+    }
+
+    /// The SDO requests sent so far, in order.
+    fn sdo_requests(&self) -> Vec<(u8, SdoRequest)> {
+        self.sent
+            .iter()
+            .filter_map(|(_, m)| match m {
+                Message::SdoRequest { node, request } => Some((node.get(), *request)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn last_request(&self) -> (u8, SdoRequest) {
+        *self.sdo_requests().last().expect("an SDO request")
+    }
+
+    /// Answer the last SDO request as a server that accepts everything (reads give `read`).
+    fn answer(&mut self, read: u32) {
+        let (node, request) = self.last_request();
+        let response = match request {
+            SdoRequest::Download { addr, .. } => SdoResponse::DownloadAck { addr },
+            SdoRequest::Upload { addr } => SdoResponse::Upload {
+                addr,
+                data: SdoData::u32(read),
+            },
+            other => panic!("unexpected request {other:?}"),
+        };
+        self.rx_message(Message::SdoResponse {
+            node: id(node),
+            response,
+        });
+    }
+
+    fn abort(&mut self, code: AbortCode) {
+        let (node, request) = self.last_request();
+        self.rx_message(Message::SdoResponse {
+            node: id(node),
+            response: SdoResponse::Abort {
+                addr: request.addr(),
+                code,
+            },
+        });
+    }
+
+    /// Every node boots at 0; every SDO request is answered at once.
+    fn boot(&mut self) {
+        for n in [DRIVE, CART, PENDULUM] {
+            self.boot_up(n);
+        }
+        while !self.master.is_running() {
+            assert!(self.end.is_none(), "boot failed: {:?}", self.end);
+            self.answer(0);
+        }
+    }
+
+    fn nmt(&self) -> Vec<(Duration, NmtCommand, u8)> {
+        self.sent
+            .iter()
+            .filter_map(|(t, m)| match m {
+                Message::Nmt(NmtRepr {
+                    command,
+                    target: Some(n),
+                }) => Some((*t, *command, n.get())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn commands(&self) -> Vec<(Duration, Controlword, i32)> {
+        self.sent
+            .iter()
+            .filter_map(|(t, m)| match m {
+                Message::DriveCommand {
+                    controlword,
+                    target,
+                } => Some((*t, *controlword, *target)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn syncs(&self) -> Vec<Duration> {
+        self.sent
+            .iter()
+            .filter_map(|(t, m)| matches!(m, Message::Sync(_)).then_some(*t))
+            .collect()
+    }
+
+    fn drive_status(&mut self, state: State, velocity: i32) {
+        self.rx_message(Message::DriveStatus {
+            statusword: Statusword::for_state(state),
+            velocity_actual: velocity,
+        });
+    }
+
+    /// Both encoders at position 0 and angle `angle_rad`.
+    fn encoders(&mut self, position: f64, angle_rad: f64) {
+        let s = self.config.catalogue.scaling;
+        let cart = s.cart_encoder.floor_counts(position) as i32;
+        let pendulum = s.pendulum_encoder.floor_counts(angle_rad) as i32;
+        self.rx_message(Message::CartEncoder { position: cart });
+        self.rx_message(Message::PendulumEncoder { position: pendulum });
+    }
+
+    /// One cycle of a healthy rig: SYNC, then the drive in `state` and both encoders 1 ms later.
+    fn cycle(&mut self, state: State, position: f64, angle_rad: f64) {
+        let next_sync = self.master.next_deadline().unwrap();
+        self.run_to(next_sync);
+        self.after(ms(1));
+        self.drive_status(state, 0);
+        self.encoders(position, angle_rad);
+        // The heartbeats of the nodes every 100 ms.
+        if self.t.as_millis() % 100 < 10 {
+            for n in [DRIVE, CART, PENDULUM] {
+                self.heartbeat(n, NmtState::Operational);
+            }
+        }
+    }
+
+    /// Boot, then enable the drive and balance for a few cycles.
+    fn balancing(&mut self) {
+        self.boot();
+        for _ in 0..5 {
+            if self
+                .rows
+                .last()
+                .is_some_and(|r| r.phase == Phase::Balancing)
+            {
+                return;
+            }
+            self.cycle(State::OperationEnabled, 0.0, 0.0);
+        }
+        assert_eq!(self.rows.last().map(|r| r.phase), Some(Phase::Balancing));
+    }
+
+    /// Cycles of `state` until the run ends (at most `limit`); the report.
+    fn until_end(&mut self, state: State, angle_rad: f64, limit: usize) -> Report {
+        for _ in 0..limit {
+            if self.end.is_some() {
+                break;
+            }
+            self.cycle(state, 0.0, angle_rad);
+        }
+        match self.end.take() {
+            Some(Ok(report)) => report,
+            other => panic!("no report: {other:?}"),
+        }
+    }
+
+    fn error(&mut self) -> String {
+        match self.end.take() {
+            Some(Err(e)) => e.to_string(),
+            other => panic!("no boot failure: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_silent_node_is_reset_every_two_heartbeat_periods_then_no_boot() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot_up(DRIVE);
+    b.boot_up(CART);
+    b.run_to(ms(4999));
+    let resets: Vec<_> = b.nmt();
+    assert_eq!(resets.len(), 24);
+    assert_eq!(
+        resets[0],
+        (ms(200), NmtCommand::ResetCommunication, PENDULUM)
+    );
+    assert_eq!(resets[1].0, ms(400));
+    assert!(b.end.is_none());
+    b.run_to(ms(5000));
+    assert_eq!(
+        b.error(),
+        "node 3: await node: no boot-up or heartbeat within 5000 ms"
+    );
+    assert!(b.sdo_requests().is_empty());
+}
+
+#[test]
+fn configuration_follows_the_boot_steps_and_starts_every_node() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    let writes: Vec<(u8, u16, u8)> = b
+        .sdo_requests()
+        .iter()
+        .map(|(n, r)| (*n, r.addr().index.0, r.addr().sub))
+        .collect();
+    assert_eq!(
+        writes,
+        [
+            (CART, 0x1017, 0),
+            (CART, 0x6003, 0),
+            (PENDULUM, 0x1017, 0),
+            (PENDULUM, 0x6003, 0),
+            (DRIVE, 0x1017, 0),
+            (DRIVE, 0x6060, 0),
+            (DRIVE, 0x1400, 5),
+            (DRIVE, 0x60FF, 0),
+            (DRIVE, 0x1016, 1),
+        ]
+    );
+    // Our heartbeat goes out before the first SDO request.
+    assert!(matches!(b.sent[0].1, Message::Heartbeat(h) if h.node.get() == 127));
+    let starts: Vec<_> = b.nmt().iter().map(|(_, c, n)| (*c, *n)).collect();
+    assert_eq!(
+        starts,
+        [
+            (NmtCommand::Start, CART),
+            (NmtCommand::Start, PENDULUM),
+            (NmtCommand::Start, DRIVE)
+        ]
+    );
+    let SdoRequest::Download { data, .. } = b.sdo_requests()[8].1 else {
+        panic!("a download")
+    };
+    assert_eq!(data, SdoData::u32((127 << 16) | 350));
+}
+
+#[test]
+fn an_sdo_abort_fails_the_boot_naming_node_step_and_object() {
+    let mut b = Bench::new(|_, _| {});
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    b.answer(0);
+    b.abort(AbortCode::OBJECT_DOES_NOT_EXIST);
+    assert_eq!(
+        b.error(),
+        "node 2: configure: SDO download of 0x6003:00 aborted: 0x06020000 (object does not exist)"
+    );
+    assert!(b.nmt().is_empty());
+}
+
+#[test]
+fn an_unanswered_sdo_is_tried_three_times_then_fails_the_boot() {
+    let mut b = Bench::new(|_, _| {});
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    b.run_to(ms(599));
+    let times: Vec<_> = b
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::SdoRequest { .. }))
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(times, [ms(0), ms(200), ms(400)]);
+    assert_eq!(b.sdo_requests()[0], b.sdo_requests()[2]);
+    assert!(b.end.is_none());
+    b.run_to(ms(600));
+    assert_eq!(
+        b.error(),
+        "node 2: configure: SDO download of 0x1017:00: no answer within 200 ms (3 tries)"
+    );
+}
+
+#[test]
+fn a_retried_sdo_that_is_answered_goes_on() {
+    let mut b = Bench::new(|_, _| {});
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    b.run_to(ms(450));
+    b.answer(0);
+    assert!(b.end.is_none());
+    assert_eq!(b.sdo_requests().len(), 4);
+    assert_eq!(b.last_request().1.addr(), od::PRESET_VALUE.sub(0));
+    // Our heartbeat kept going while waiting.
+    let heartbeats = b
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::Heartbeat(_)))
+        .count();
+    assert_eq!(heartbeats, 5);
+}
+
+#[test]
+fn the_identity_is_checked_only_when_expected() {
+    let mut b = Bench::new(|_, o| {
+        o.expect.cart_encoder = Expected {
+            device_type: Some(0x0001_0196),
+            vendor_id: Some(0x0E7D),
+            product_code: None,
+        };
+    });
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    assert_eq!(
+        b.last_request(),
+        (
+            CART,
+            SdoRequest::Upload {
+                addr: od::DEVICE_TYPE.sub(0)
+            }
+        )
+    );
+    b.answer(0x0001_0196);
+    assert_eq!(
+        b.last_request(),
+        (
+            CART,
+            SdoRequest::Upload {
+                addr: od::IDENTITY_VENDOR_ID
+            }
+        )
+    );
+    b.answer(0x1234);
+    assert_eq!(
+        b.error(),
+        "node 2: check identity: vendor 0x1234, expected 0x0E7D"
+    );
+}
+
+#[test]
+fn a_wrong_device_type_fails_its_step() {
+    let mut b = Bench::new(|_, o| o.expect.drive.device_type = Some(0x0002_0192));
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    for _ in 0..4 {
+        b.answer(0);
+    }
+    assert_eq!(b.last_request().0, DRIVE);
+    b.answer(0x0001_0196);
+    assert_eq!(
+        b.error(),
+        "node 1: check device type: device type 0x10196, expected 0x20192"
+    );
+}
+
+#[test]
+fn frames_received_during_configuration_are_handled_at_once() {
+    let mut b = Bench::new(|_, _| {});
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    b.answer(0);
+    let before = b.sdo_requests().len();
+    // A heartbeat, a TPDO, an emergency, an SDO answer nobody asked for, garbage.
+    b.heartbeat(DRIVE, NmtState::PreOperational);
+    b.encoders(0.0, 0.0);
+    b.rx_message(Message::Emcy {
+        node: id(DRIVE),
+        emcy: EmcyRepr {
+            code: ErrorCode(0x8130),
+            register: 0x11,
+            vendor: [0; 5],
+        },
+    });
+    b.rx_message(Message::SdoResponse {
+        node: id(DRIVE),
+        response: SdoResponse::DownloadAck {
+            addr: ObjectAddr::new(0x2000, 0),
+        },
+    });
+    b.rx(Frame::from_raw(0x7FF, false, &[1, 2]).unwrap());
+    assert_eq!(
+        b.sdo_requests().len(),
+        before,
+        "nothing answered the request"
+    );
+    assert!(b.end.is_none());
+    b.answer(0);
+    assert_eq!(b.sdo_requests().len(), before + 1);
+    assert_eq!(b.master.rx().unknown, 1);
+    // 3 boot-ups, 2 answers, a heartbeat, 2 TPDOs, the emergency, the stray answer, garbage.
+    assert_eq!(b.master.rx().frames, 3 + 2 + 1 + 2 + 1 + 1 + 1);
+}
+
+#[test]
+fn a_node_that_reboots_during_the_boot_is_configured_again_from_its_first_step() {
+    let mut b = Bench::new(|_, _| {});
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    for _ in 0..3 {
+        b.answer(0);
+    }
+    assert_eq!(b.last_request().0, PENDULUM);
+    b.boot_up(CART);
+    assert_eq!(
+        b.last_request(),
+        (
+            CART,
+            SdoRequest::Download {
+                addr: od::PRODUCER_HEARTBEAT_TIME.sub(0),
+                data: SdoData::u16(100)
+            }
+        )
+    );
+    while !b.master.is_running() {
+        b.answer(0);
+    }
+    // Four sent before the reboot (the pendulum's preset was outstanding), then all nine.
+    assert_eq!(b.sdo_requests().len(), 4 + 9);
+}
+
+#[test]
+fn sync_runs_on_the_absolute_grid_and_the_command_follows_both_encoders() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    let t0 = b.t;
+    b.run_to(t0 + ms(10));
+    assert_eq!(b.syncs(), [t0 + ms(10)]);
+    assert!(b.commands().is_empty());
+    b.after(ms(1));
+    b.drive_status(State::SwitchOnDisabled, 0);
+    b.rx_message(Message::CartEncoder { position: 0 });
+    assert!(b.commands().is_empty(), "one encoder is not enough");
+    b.rx_message(Message::PendulumEncoder { position: 0 });
+    assert_eq!(b.commands(), [(t0 + ms(11), Controlword::shutdown(), 0)]);
+    assert_eq!(b.rows[0].latency_us, 1000);
+    assert_eq!(b.rows[0].phase, Phase::Enabling);
+    // A cycle without the pendulum encoder computes at the deadline, half a period on.
+    b.run_to(t0 + ms(21));
+    b.rx_message(Message::CartEncoder { position: 0 });
+    b.run_to(t0 + ms(24));
+    assert_eq!(b.commands().len(), 1);
+    b.run_to(t0 + ms(25));
+    assert_eq!(b.commands().len(), 2);
+    assert_eq!(b.commands()[1].0, t0 + ms(25));
+    b.run_to(t0 + ms(40));
+    assert_eq!(
+        b.syncs(),
+        [t0 + ms(10), t0 + ms(20), t0 + ms(30), t0 + ms(40)]
+    );
+}
+
+#[test]
+fn balancing_starts_once_the_drive_is_enabled_and_both_encoders_reported() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    b.cycle(State::ReadyToSwitchOn, 0.0, 0.0);
+    b.cycle(State::SwitchedOn, 0.0, 0.0);
+    assert_eq!(b.commands()[1].1, Controlword::enable_operation());
+    b.run_to(b.master.next_deadline().unwrap());
+    b.after(ms(1));
+    b.drive_status(State::OperationEnabled, 0);
+    b.rx_message(Message::CartEncoder { position: 0 });
+    b.run_to(b.master.next_deadline().unwrap());
+    // The pendulum encoder never reported: still enabling.
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Enabling);
+    b.cycle(State::OperationEnabled, 0.0, 0.0);
+    b.cycle(State::OperationEnabled, 0.0, 0.0);
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Balancing);
+}
+
+#[test]
+fn an_encoder_still_pre_operational_while_enabling_is_started_again() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    b.heartbeat(PENDULUM, NmtState::PreOperational);
+    assert_eq!(
+        b.nmt().last().map(|(_, c, n)| (*c, *n)),
+        Some((NmtCommand::Start, PENDULUM))
+    );
+}
+
+#[test]
+fn a_requested_stop_quick_stops_until_the_drive_is_at_rest() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    let actions: Vec<_> = b.master.request_stop(b.t).collect();
+    b.take(actions);
+    let report = b.until_end(State::SwitchOnDisabled, 0.0, 100);
+    assert_eq!(report.stop, StopCause::Requested);
+    assert_eq!(b.commands().last().unwrap().1, Controlword::quick_stop());
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Stopped);
+}
+
+#[test]
+fn the_duration_ends_the_run_as_requested() {
+    let mut b = Bench::new(|_, o| o.duration = Some(ms(50)));
+    b.balancing();
+    let started = b.master.next_deadline().unwrap();
+    let report = b.until_end(State::OperationEnabled, 0.0, 200);
+    assert_eq!(report.stop, StopCause::Requested);
+    // The drive never comes to rest here: the linger (0.5 s) ends it.
+    assert!(b.t > started + ms(500), "{:?}", b.t);
+    assert!(b.t < started + ms(600), "{:?}", b.t);
+}
+
+#[test]
+fn a_lost_drive_heartbeat_ends_the_run_at_once() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    // Only the encoders keep their heartbeat.
+    for t in (0..=500).step_by(100) {
+        b.run_to(ms(t));
+        if b.end.is_some() {
+            break;
+        }
+        b.heartbeat(CART, NmtState::Operational);
+        b.heartbeat(PENDULUM, NmtState::Operational);
+    }
+    let Some(Ok(report)) = b.end.take() else {
+        panic!("no report")
+    };
+    assert_eq!(report.stop, StopCause::HeartbeatLost { node: DRIVE });
+    // The boot-up at 0 was its last sign of life: lost once 350 ms are over.
+    assert_eq!(b.end_at, Some(ms(360)));
+}
+
+#[test]
+fn a_stale_encoder_stops_the_loop() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    for _ in 0..10 {
+        b.run_to(b.master.next_deadline().unwrap());
+        b.after(ms(1));
+        b.drive_status(State::OperationEnabled, 0);
+        b.rx_message(Message::CartEncoder { position: 0 });
+        if b.master.stop_cause().is_some() {
+            break;
+        }
+        b.run_to(b.master.next_deadline().unwrap());
+    }
+    assert_eq!(
+        b.master.stop_cause(),
+        Some(StopCause::StaleEncoder {
+            node: PENDULUM,
+            cycles: 3
+        })
+    );
+}
+
+#[test]
+fn the_angle_limit_stops_the_loop() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    let report = b.until_end(State::OperationEnabled, 40f64.to_radians(), 100);
+    assert!(
+        matches!(report.stop, StopCause::AngleLimit { limit_deg, .. } if limit_deg == 30.0),
+        "{:?}",
+        report.stop
+    );
+}
+
+#[test]
+fn the_soft_limit_stops_the_loop() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    for _ in 0..20 {
+        b.cycle(State::OperationEnabled, 0.5, 0.0);
+    }
+    assert!(
+        matches!(b.master.stop_cause(), Some(StopCause::TravelLimit { .. })),
+        "{:?}",
+        b.master.stop_cause()
+    );
+}
+
+#[test]
+fn an_emergency_stops_the_loop() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    b.rx_message(Message::Emcy {
+        node: id(DRIVE),
+        emcy: EmcyRepr {
+            code: ErrorCode(0x8250),
+            register: 0x11,
+            vendor: [0; 5],
+        },
+    });
+    assert_eq!(
+        b.master.stop_cause(),
+        Some(StopCause::Emergency {
+            node: DRIVE,
+            code: 0x8250
+        })
+    );
+}
+
+#[test]
+fn a_drive_fault_stops_the_loop_and_ends_when_it_is_at_rest() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    let report = b.until_end(State::Fault, 0.0, 10);
+    assert_eq!(report.stop, StopCause::DriveFault { statusword: 0x0008 });
+}
+
+#[test]
+fn a_bus_failure_stops_safely_and_a_closed_bus_ends_at_once() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    let actions: Vec<_> = b.master.recv_failed(b.t, bus::Error::BusOff).collect();
+    b.take(actions);
+    assert!(matches!(
+        b.master.stop_cause(),
+        Some(StopCause::BusFailure { .. })
+    ));
+    assert!(b.end.is_none(), "a bus-off lingers");
+    let actions: Vec<_> = b.master.send_failed(b.t, bus::Error::Closed).collect();
+    b.take(actions);
+    let Some(Ok(report)) = b.end.take() else {
+        panic!("no report")
+    };
+    assert!(matches!(report.stop, StopCause::BusFailure { .. }));
+    assert_eq!(b.master.next_deadline(), None);
+}
+
+#[test]
+fn a_bus_failure_during_the_boot_is_a_boot_failure() {
+    let mut b = Bench::new(|_, _| {});
+    let actions: Vec<_> = b.master.recv_failed(b.t, bus::Error::Closed).collect();
+    b.take(actions);
+    assert!(b.error().starts_with("bus test0: "));
+}
+
+#[test]
+fn an_enable_timeout_quick_stops_the_drive_and_is_a_stop_cause() {
+    let mut b = Bench::new(|c, _| c.timing.enable_timeout_ms = 100);
+    b.boot();
+    let started = b.t;
+    let report = b.until_end(State::ReadyToSwitchOn, 0.0, 200);
+    assert_eq!(
+        report.stop,
+        StopCause::EnableTimeout {
+            node: DRIVE,
+            timeout_ms: 100,
+            state: Some(State::ReadyToSwitchOn)
+        }
+    );
+    assert_eq!(b.commands().last().unwrap().1, Controlword::quick_stop());
+    assert!(b.t < started + ms(200), "ended at {:?}", b.t);
+}
+
+#[test]
+fn a_reboot_while_balancing_stops_the_loop_without_re_enable() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    b.boot_up(DRIVE);
+    assert_eq!(
+        b.master.stop_cause(),
+        Some(StopCause::NodeRebooted { node: DRIVE })
+    );
+}
+
+#[test]
+fn a_reboot_while_enabling_stops_the_loop_without_re_enable() {
+    let mut b = Bench::new(|_, _| {});
+    b.boot();
+    b.cycle(State::ReadyToSwitchOn, 0.0, 0.0);
+    b.boot_up(CART);
+    assert_eq!(
+        b.master.stop_cause(),
+        Some(StopCause::NodeRebooted { node: CART })
+    );
+}
+
+#[test]
+fn a_rebooted_drive_is_configured_and_enabled_again_with_re_enable() {
+    let mut b = Bench::new(|c, _| c.controller.re_enable = true);
+    b.balancing();
+    let requests = b.sdo_requests().len();
+    b.boot_up(DRIVE);
+    assert_eq!(b.master.stop_cause(), None);
+    assert_eq!(b.sdo_requests().len(), requests + 1);
+    assert_eq!(
+        b.last_request(),
+        (
+            DRIVE,
+            SdoRequest::Download {
+                addr: od::PRODUCER_HEARTBEAT_TIME.sub(0),
+                data: SdoData::u16(100)
+            }
+        )
+    );
+    // The loop goes on meanwhile, enabling again.
+    b.cycle(State::SwitchOnDisabled, 0.0, 0.0);
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Enabling);
+    let starts = b.nmt().len();
+    for _ in 0..5 {
+        b.answer(0);
+    }
+    assert_eq!(b.sdo_requests().len(), requests + 5);
+    assert_eq!(
+        b.nmt()[starts..]
+            .iter()
+            .map(|(_, c, n)| (*c, *n))
+            .collect::<Vec<_>>(),
+        [(NmtCommand::Start, DRIVE)]
+    );
+    b.cycle(State::OperationEnabled, 0.0, 0.0);
+    b.cycle(State::OperationEnabled, 0.0, 0.0);
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Balancing);
+    assert_eq!(b.master.stop_cause(), None);
+}
+
+#[test]
+fn a_rebooted_drive_that_refuses_its_configuration_stops_the_loop() {
+    let mut b = Bench::new(|c, _| c.controller.re_enable = true);
+    b.balancing();
+    b.boot_up(DRIVE);
+    b.abort(AbortCode::OBJECT_DOES_NOT_EXIST);
+    assert_eq!(
+        b.master.stop_cause(),
+        Some(StopCause::NodeRebooted { node: DRIVE })
+    );
+}
+
+#[test]
+fn the_dry_run_never_enables_the_drive() {
+    let mut b = Bench::new(|_, o| o.dry_run = true);
+    b.boot();
+    for _ in 0..5 {
+        b.cycle(State::SwitchedOn, 0.0, 0.05);
+    }
+    assert_eq!(b.rows.last().unwrap().phase, Phase::Balancing);
+    assert!(
+        b.commands()
+            .iter()
+            .all(|(_, cw, target)| *cw != Controlword::enable_operation() && *target == 0),
+        "{:?}",
+        b.commands()
+    );
+}
