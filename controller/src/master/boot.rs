@@ -230,18 +230,6 @@ impl Boot {
         }
     }
 
-    /// The step the boot is at, and its node (none while awaiting every node).
-    pub fn step(&self) -> (BootStep, Option<NodeId>) {
-        match self.state {
-            State::AwaitNodes { .. } => (BootStep::AwaitNode, None),
-            State::Transfers { current } => {
-                let job = &self.jobs[current];
-                (job.step, Some(job.transfer.node))
-            }
-            State::Done => (BootStep::Start, None),
-        }
-    }
-
     /// A node event at `t` (the table already holds it).
     pub fn on_event<F: embedded_can::Frame>(
         &mut self,

@@ -9,7 +9,6 @@
 //! other transfer types change that type and nothing else.
 
 use std::collections::VecDeque;
-use std::fmt;
 use std::time::Duration;
 
 use protocol::NodeId;
@@ -334,11 +333,6 @@ impl SdoClient {
         self.servers.retain(|s| s.node != node);
     }
 
-    /// Whether nothing is outstanding or queued.
-    pub fn is_idle(&self) -> bool {
-        self.servers.is_empty()
-    }
-
     /// When [`SdoClient::poll`] must run next.
     pub fn next_deadline(&self) -> Option<Duration> {
         self.servers
@@ -375,18 +369,5 @@ impl Server {
             attempt: 1,
             deadline: t + timeout,
         });
-    }
-}
-
-impl fmt::Display for Transfer {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "node {}: SDO {} of 0x{:04X}:{:02X}",
-            self.node.get(),
-            self.action(),
-            self.addr.index.0,
-            self.addr.sub
-        )
     }
 }

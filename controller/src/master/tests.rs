@@ -795,6 +795,8 @@ fn a_rebooted_drive_is_configured_and_enabled_again_with_re_enable() {
     b.cycle(State::SwitchOnDisabled, 0.0, 0.0);
     assert_eq!(b.rows.last().unwrap().phase, Phase::Enabling);
     let starts = b.nmt().len();
+    // Pre-operational while it is configured: not started before its configuration is done.
+    b.heartbeat(DRIVE, NmtState::PreOperational);
     for _ in 0..5 {
         b.answer(0);
     }
