@@ -6,14 +6,15 @@
 //! also publishes the true plant state on the emulation-only plant link so that the encoder
 //! emulator and recordings see ground truth.
 //!
-//! Pure code (physics, the node's state machine) never reads a clock and never does I/O; only
-//! the node loop touches tokio and the buses.
+//! Pure code (physics, the node's state machine) never reads a clock and never does I/O; the
+//! emulators' shell (`emulator`) runs the node on the buses.
 #![deny(unsafe_code)]
 
 pub mod node;
 pub mod od;
 pub mod run;
 
-pub use node::{Counters, DriveNode, Output};
+pub use emulator::Output;
+pub use node::{Counters, DriveNode};
 pub use od::{DriveDictionary, DriveSetup};
-pub use run::{RunError, Summary, run, run_with_clock, validate};
+pub use run::{DriveReport, MAX_PHYSICS_RATE_HZ, control_filters, node, validate};

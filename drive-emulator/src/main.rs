@@ -7,15 +7,14 @@
 
 use std::process::ExitCode;
 
-use emulator_program::Program;
+use emulator::Program;
 
 fn main() -> ExitCode {
-    emulator_program::main(
+    emulator::main(
         Program {
             name: "drive-emulator",
             about: "CiA 402 servo drive emulator with the pendulum plant (cart or rotary)",
         },
-        drive_emulator::validate,
-        drive_emulator::run,
+        drive_emulator::node,
     )
 }

@@ -41,35 +41,8 @@ use slave::od::Value;
 use slave::{Disposition, Event, Events, Slave};
 
 use crate::od::{DriveDictionary, DriveSetup, to_units_i32};
+use emulator::{Event as ShellEvent, Output};
 use plant::{Plant, Simulator, StepReport};
-
-/// What one call produced.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Output<F> {
-    /// Frames for the control bus, in order.
-    pub frames: Vec<F>,
-    /// Plant states for the plant link, each with the node time it belongs to, in order: every
-    /// [`rig::DriveConfig::plant_state_every`]-th physics step (and the newest of every call,
-    /// [`DriveNode::publish_on_every_call`]), and the last state at shutdown.
-    pub plant: Vec<(Duration, PlantState)>,
-}
-
-impl<F> Default for Output<F> {
-    fn default() -> Self {
-        Output {
-            frames: Vec::new(),
-            plant: Vec::new(),
-        }
-    }
-}
-
-impl<F> Output<F> {
-    /// Empty, keeping the buffers (a loop reuses one output for every call).
-    pub fn clear(&mut self) {
-        self.frames.clear();
-        self.plant.clear();
-    }
-}
 
 /// What the node counted (the slave core's counters plus the drive's own).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -139,8 +112,9 @@ pub struct DriveNode {
     publish_every: u64,
     /// The last physics step whose state was published.
     published: u64,
-    /// Publish the newest state at every call too (see [`DriveNode::publish_on_every_call`]).
-    publish_on_call: bool,
+    /// Step only when called, publishing the newest state at every call (see
+    /// [`DriveNode::step_on_demand`]).
+    on_demand: bool,
     /// What the process values in the dictionary were last computed from.
     process_inputs: Option<ProcessInputs>,
     counters: Counters,
@@ -200,18 +174,18 @@ impl DriveNode {
             rpdo_refused: false,
             publish_every: u64::from(config.drive.plant_state_every.max(1)),
             published: 0,
-            publish_on_call: false,
+            on_demand: false,
             process_inputs: None,
             counters: Counters::default(),
         }
     }
 
-    /// Publish the newest state at every call as well as every N-th step: what an encoder
-    /// that samples on the frame being handled must find. A loop that steps the physics only
-    /// when it wakes for such frames (lazy physics) needs it for N > 1, and the encoders'
-    /// samples are then those of N = 1, exactly; a loop on a timer gains nothing from it.
-    pub fn publish_on_every_call(&mut self, on: bool) {
-        self.publish_on_call = on;
+    /// Step the physics only when called (a frame, a timer, a sampler asking for the state at
+    /// its instant) instead of at every published step as well, and publish the newest state
+    /// at every call besides every N-th step: a call at an instant then publishes the state of
+    /// that instant, whatever N is, and the trajectory is the same as on the timer.
+    pub fn step_on_demand(&mut self, on: bool) {
+        self.on_demand = on;
     }
 
     /// The catalogue the node was built from.
@@ -274,7 +248,7 @@ impl DriveNode {
         self.process_inputs = None;
         self.advance(now, out);
         let core = self.slave.boot::<F>(now);
-        out.frames.extend(core.frames);
+        out.control.extend(core.frames);
         self.init_cia402();
         self.handle_events(core.events, out);
         self.refresh_process_values();
@@ -287,7 +261,7 @@ impl DriveNode {
         if core.disposition == Disposition::NotMine {
             self.classify_foreign(frame);
         }
-        out.frames.extend(core.frames);
+        out.control.extend(core.frames);
         self.handle_events(core.events, out);
         self.refresh_process_values();
     }
@@ -305,23 +279,23 @@ impl DriveNode {
         if booting {
             self.init_cia402();
         }
-        out.frames.extend(core.frames);
+        out.control.extend(core.frames);
         self.handle_events(core.events, out);
         self.timer_floor = self.timer_floor.max(now + Duration::from_nanos(1));
     }
 
     /// When [`DriveNode::poll`] must next run: the end of the next published physics step or
-    /// the next slave timer.
+    /// the next slave timer; stepping on demand, the next slave timer only.
     ///
     /// Calling later is harmless: every call first replays the steps and timers it missed, in
     /// time order, so the result is the same as if it had been called on time.
-    pub fn next_deadline(&self) -> Duration {
+    pub fn next_deadline(&self) -> Option<Duration> {
+        if self.on_demand {
+            return self.next_timer();
+        }
         let every = self.publish_every;
         let step = self.sim.step_end((self.sim.steps() / every + 1) * every);
-        match self.next_timer() {
-            Some(timer) => timer.min(step),
-            None => step,
-        }
+        Some(self.next_timer().map_or(step, |timer| timer.min(step)))
     }
 
     /// The next slave timer, never earlier than just after the last one handled (a timer that
@@ -340,8 +314,8 @@ impl DriveNode {
         self.setpoint = 0.0;
         self.input = 0.0;
         self.refresh_process_values();
-        out.plant.push((now, self.plant_state()));
-        out.frames.push(
+        out.plant_link.push((now, self.plant_state()));
+        out.control.push(
             HeartbeatRepr {
                 node: self.setup.catalogue.nodes.drive,
                 state: NmtState::Stopped,
@@ -360,7 +334,7 @@ impl DriveNode {
             self.poll_slave(timer, out);
         }
         self.step_to(now, out);
-        if self.publish_on_call {
+        if self.on_demand {
             self.publish_newest(out);
         }
     }
@@ -369,7 +343,8 @@ impl DriveNode {
         let k = self.sim.steps();
         if k > self.published {
             self.published = k;
-            out.plant.push((self.sim.step_end(k), self.plant_state()));
+            out.plant_link
+                .push((self.sim.step_end(k), self.plant_state()));
         }
     }
 
@@ -581,7 +556,7 @@ impl DriveNode {
             // Transition 15: the error is gone; CiA 301 announces it with an error reset EMCY.
             self.slave.od_mut().set(od::ERROR_CODE.var(), Value::U16(0));
             if let Some(frame) = self.slave.emcy(ErrorCode::NO_ERROR, [0; 5]) {
-                out.frames.push(frame);
+                out.control.push(frame);
             }
         }
         self.apply(t);
@@ -602,8 +577,9 @@ impl DriveNode {
             .od_mut()
             .set(od::ERROR_CODE.var(), Value::U16(code.0));
         if let Some(frame) = self.slave.emcy(code, [0; 5]) {
-            out.frames.push(frame);
+            out.control.push(frame);
         }
+        out.events.push(ShellEvent::Fault { code: code.0 });
         if let Some(t) = self.state.on_fault() {
             self.state = t.to;
             self.standstill_s = 0.0;
@@ -643,7 +619,7 @@ impl DriveNode {
                     if !self.rpdo_refused {
                         self.rpdo_refused = true;
                         if let Some(frame) = self.slave.emcy(ErrorCode::PDO_LENGTH, [0; 5]) {
-                            out.frames.push(frame);
+                            out.control.push(frame);
                         }
                     }
                 }
@@ -657,14 +633,14 @@ impl DriveNode {
                 Event::TpdoDue(n) => {
                     self.refresh_process_values();
                     match self.slave.tpdo_frame(n) {
-                        Ok(frame) => out.frames.push(frame),
+                        Ok(frame) => out.control.push(frame),
                         Err(_) => self.counters.tpdo_failures += 1,
                     }
                 }
                 Event::RpdoTimeout(_) => {
                     self.counters.rpdo_timeouts += 1;
                     if let Some(frame) = self.slave.emcy(ErrorCode::RPDO_TIMEOUT, [0; 5]) {
-                        out.frames.push(frame);
+                        out.control.push(frame);
                     }
                     self.slave
                         .od_mut()

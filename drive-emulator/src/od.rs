@@ -45,8 +45,7 @@ use slave::{CommunicationConfig, Identity, insert_communication_objects};
 
 /// 0x1000 of the drive: CiA 402 (0x192) with "servo drive" (0x0002) as additional information.
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
-/// 0x1018 sub 1 of every emulated device of the rig (unregistered, vendor-specific range).
-pub const VENDOR_ID: u32 = 0x0000_0E7D;
+pub use protocol::devices::VENDOR_ID;
 /// 0x1018 sub 2 of the drive.
 pub const PRODUCT_CODE: u32 = 0x0000_0402;
 

@@ -5,8 +5,10 @@ use std::time::Duration;
 
 use bus::sim::{SimBus, SimConfig, SimPort};
 use bus::{Bus, Frame, Received};
-use drive_emulator::{RunError, Summary, run, run_with_clock};
+use drive_emulator::DriveReport;
 use embedded_can::{Frame as _, StandardId};
+use emulator::truth::SamplingHub;
+use emulator::{RunError, Summary, Truth, serve};
 use protocol::cia402::State;
 use protocol::plant_link::PlantState;
 use rig::Config;
@@ -26,12 +28,13 @@ struct Rig {
     master: SimPort,
     truth: SimPort,
     stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary, RunError>>,
+    task: JoinHandle<Result<Summary<DriveReport>, RunError>>,
     start: Instant,
 }
 
-/// Start the drive on fresh buses; `exact` gives it the simulated bus's clock explicitly.
-fn start(config: Config, exact: bool) -> Rig {
+/// Start the drive on fresh buses; `served` has it step on demand for a sampling hub, as in the
+/// simulated rig, instead of on its physics timer.
+fn start(config: Config, served: bool) -> Rig {
     let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
     let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
     let master = control.port("controller");
@@ -42,21 +45,13 @@ fn start(config: Config, exact: bool) -> Rig {
     let shutdown = async {
         let _ = stopped.await;
     };
-    let task = tokio::spawn(async move {
-        if exact {
-            let clock = control.clone();
-            run_with_clock(
-                config,
-                drive_control,
-                drive_plant,
-                move || clock.now(),
-                shutdown,
-            )
-            .await
-        } else {
-            run(config, drive_control, drive_plant, shutdown).await
-        }
-    });
+    let source = if served {
+        Truth::Serve(SamplingHub::new().serve())
+    } else {
+        Truth::Link
+    };
+    let node = drive_emulator::node(&config).unwrap();
+    let task = tokio::spawn(serve(node, drive_control, drive_plant, source, shutdown));
     Rig {
         master,
         truth,
@@ -113,7 +108,7 @@ impl Rig {
         (statusword, velocity)
     }
 
-    async fn stop(mut self) -> Summary {
+    async fn stop(mut self) -> Summary<DriveReport> {
         let _ = self.stop.take().unwrap().send(());
         timeout(Duration::from_secs(1), self.task)
             .await
@@ -145,8 +140,8 @@ async fn boot_and_enable(rig: &mut Rig) -> u32 {
 
 #[tokio::test(start_paused = true)]
 async fn boots_enables_and_follows_commands_on_the_sim_bus() {
-    for exact in [false, true] {
-        let mut rig = start(Config::default(), exact);
+    for served in [false, true] {
+        let mut rig = start(Config::default(), served);
         let mut k = boot_and_enable(&mut rig).await;
         // CSV at 0.2 m/s for half a second.
         let mut velocity = 0;
@@ -166,17 +161,21 @@ async fn boots_enables_and_follows_commands_on_the_sim_bus() {
         );
         let summary = rig.stop().await;
         assert_eq!(
-            summary.final_state,
+            summary.report.final_state,
             State::SwitchOnDisabled,
             "stopped at exit"
         );
         // The plant link carries one state per physics step (1 kHz), and nothing was refused.
-        let expected = summary.physics_steps + 1;
+        let expected = summary.report.physics_steps + 1;
         assert_eq!(summary.plant_states_sent, expected);
         assert_eq!(summary.plant_send_failures + summary.send_failures, 0);
-        assert_eq!(summary.counters.malformed, 0);
-        assert_eq!(summary.counters.unexpected, 0);
-        assert!(summary.physics_steps >= 540, "{}", summary.physics_steps);
+        assert_eq!(summary.report.counters.malformed, 0);
+        assert_eq!(summary.report.counters.unexpected, 0);
+        assert!(
+            summary.report.physics_steps >= 540,
+            "{}",
+            summary.report.physics_steps
+        );
     }
 }
 
@@ -228,9 +227,9 @@ async fn silent_controller_gets_emcy_8250_then_8130() {
     let after = Instant::now().saturating_duration_since(silent_from);
     assert!(after < Duration::from_millis(600), "{after:?}");
     let summary = rig.stop().await;
-    assert_eq!(summary.counters.rpdo_timeouts, 1);
-    assert_eq!(summary.counters.heartbeat_losses, 1);
-    assert_eq!(summary.final_state, State::SwitchOnDisabled);
+    assert_eq!(summary.report.counters.rpdo_timeouts, 1);
+    assert_eq!(summary.report.counters.heartbeat_losses, 1);
+    assert_eq!(summary.report.final_state, State::SwitchOnDisabled);
 }
 
 #[tokio::test(start_paused = true)]

@@ -1,10 +1,12 @@
-//! Both encoder nodes of the rig in one process, fed by the plant link.
+//! Both encoder nodes of the rig in one process, fed by the true plant state.
 
 use std::fmt;
 use std::time::Duration;
 
+use bus::Filter;
 use embedded_can::Frame;
-use protocol::id::FunctionCode;
+use emulator::Output;
+use protocol::id::{CobId, FunctionCode};
 use protocol::plant_link::PlantState;
 use slave::Disposition;
 
@@ -58,17 +60,55 @@ fn is_broadcast<F: Frame>(frame: &F) -> bool {
 pub struct Emulator {
     cart: EncoderNode,
     pendulum: EncoderNode,
+    /// The SYNC the TPDOs answer.
+    sync_cob_id: CobId,
+    /// The control-bus frames on which a node samples its position.
+    sampling: Vec<Filter>,
     counters: Counters,
 }
 
 impl Emulator {
-    /// Both nodes, not booted yet.
+    /// Both nodes, not booted yet, on the default SYNC COB-ID.
     pub fn new(setup: &Setup) -> Emulator {
-        Emulator {
+        let mut emulator = Emulator {
             cart: EncoderNode::new(&setup.cart, setup),
             pendulum: EncoderNode::new(&setup.pendulum, setup),
+            sync_cob_id: CobId::SYNC,
+            sampling: Vec::new(),
             counters: Counters::default(),
+        };
+        emulator.sampling = emulator.sampling_filters();
+        emulator
+    }
+
+    /// The same nodes answering the SYNC with `cob_id` (`catalogue.sync.cob_id`).
+    pub fn with_sync_cob_id(mut self, cob_id: CobId) -> Emulator {
+        self.sync_cob_id = cob_id;
+        self.sampling = self.sampling_filters();
+        self
+    }
+
+    /// The control-bus frames on which a node samples its position: NMT commands (a reset),
+    /// SYNC (the TPDOs) and its SDO requests (a read of 0x6004, a preset).
+    pub fn sampling_filters(&self) -> Vec<Filter> {
+        let mut filters = vec![
+            Filter::standard(CobId::NMT.raw()),
+            Filter::standard(self.sync_cob_id.raw()),
+        ];
+        for node in [&self.cart, &self.pendulum] {
+            filters.push(Filter::standard(CobId::sdo_rx(node.slave().node()).raw()));
         }
+        filters
+    }
+
+    /// True if a node samples its position while handling `frame`.
+    pub fn samples_on(&self, frame: &bus::Frame) -> bool {
+        Filter::list_matches(Some(&self.sampling), frame)
+    }
+
+    /// True if a poll may sample: a TPDO goes on its own event timer.
+    pub fn samples_on_poll(&self) -> bool {
+        self.cart.sends_on_timer() || self.pendulum.sends_on_timer()
     }
 
     /// Return the cart (or arm) encoder.
@@ -92,14 +132,13 @@ impl Emulator {
     }
 
     /// Send both boot-up messages.
-    pub fn boot<F: Frame>(&mut self, now: Duration) -> Vec<F> {
-        let mut frames = self.cart.boot(now);
-        frames.extend(self.pendulum.boot(now));
-        frames
+    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        out.control.extend(self.cart.boot(now));
+        out.control.extend(self.pendulum.boot(now));
     }
 
-    /// Process a control-bus frame received at `now`; return the frames to send.
-    pub fn handle_control<F: Frame>(&mut self, now: Duration, frame: &F) -> Vec<F> {
+    /// Process a control-bus frame received at `now`.
+    pub fn handle_control<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut Output<F>) {
         let cart = self.cart.handle_frame(now, frame);
         let pendulum = self.pendulum.handle_frame(now, frame);
         let dispositions = [cart.disposition, pendulum.disposition];
@@ -110,9 +149,8 @@ impl Emulator {
         } else if dispositions == [Disposition::NotMine; 2] && !is_broadcast(frame) {
             self.counters.unexpected += 1;
         }
-        let mut frames = cart.frames;
-        frames.extend(pendulum.frames);
-        frames
+        out.control.extend(cart.frames);
+        out.control.extend(pendulum.frames);
     }
 
     /// Process a plant-link frame received at `now`.
@@ -132,11 +170,10 @@ impl Emulator {
             .on_truth(now, state.position[1], state.velocity[1]);
     }
 
-    /// Run both nodes' timers; return the frames to send.
-    pub fn poll<F: Frame>(&mut self, now: Duration) -> Vec<F> {
-        let mut frames = self.cart.poll(now).frames;
-        frames.extend(self.pendulum.poll(now).frames);
-        frames
+    /// Run both nodes' timers.
+    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+        out.control.extend(self.cart.poll(now).frames);
+        out.control.extend(self.pendulum.poll(now).frames);
     }
 
     /// Return when [`Emulator::poll`] must next run.

@@ -7,15 +7,14 @@
 
 use std::process::ExitCode;
 
-use emulator_program::Program;
+use emulator::Program;
 
 fn main() -> ExitCode {
-    emulator_program::main(
+    emulator::main(
         Program {
             name: "encoder-emulator",
             about: "CiA 406 encoder emulator: cart (or arm) and pendulum encoders",
         },
-        |config| encoder_emulator::Setup::from_config(config).map(|_| ()),
-        encoder_emulator::run,
+        encoder_emulator::node,
     )
 }

@@ -27,9 +27,7 @@ use crate::setup::{EncoderSetup, Setup};
 /// is taken as stalled and the position held, as a real encoder on a stopped axis reads.
 pub const MAX_EXTRAPOLATION: Duration = Duration::from_millis(50);
 
-/// Vendor ID in 0x1018: the same as the drive emulator's, as every emulated device of the rig
-/// (unregistered, vendor-specific range).
-pub const VENDOR_ID: u32 = 0x0000_0E7D;
+pub use protocol::devices::VENDOR_ID;
 /// Product code in 0x1018 of the emulated encoders.
 pub const PRODUCT_CODE: u32 = 0x0406;
 
@@ -261,6 +259,13 @@ impl EncoderNode {
         }
         let out = self.slave.poll(now);
         self.react(now, out)
+    }
+
+    /// True if TPDO1 goes on its own event timer (a poll samples), not on SYNC.
+    pub fn sends_on_timer(&self) -> bool {
+        let od = self.slave.od();
+        let on_timer = matches!(od.get(TPDO1_TRANSMISSION_TYPE), Some(Value::U8(t)) if t >= transmission::EVENT_MANUFACTURER);
+        on_timer && matches!(od.get(TPDO1_EVENT_TIMER), Some(Value::U16(ms)) if ms > 0)
     }
 
     /// Return when [`EncoderNode::poll`] must next run.

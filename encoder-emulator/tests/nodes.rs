@@ -4,12 +4,40 @@ use std::f64::consts::{PI, TAU};
 use std::time::Duration;
 
 use embedded_can::Frame;
+use emulator::Output;
 use encoder_emulator::{Emulator, Setup};
 use protocol::frame::{TestFrame, classic, frame_cob_id};
 use protocol::id::CobId;
 use protocol::od::ObjectAddr;
 use protocol::plant_link::PlantState;
 use rig::{Config, EncoderRole, SensorFault};
+
+/// The emulator's calls with the frames they produced as the result.
+trait Calls {
+    fn boot_frames(&mut self, now: Duration) -> Vec<TestFrame>;
+    fn control(&mut self, now: Duration, frame: &TestFrame) -> Vec<TestFrame>;
+    fn poll_frames(&mut self, now: Duration) -> Vec<TestFrame>;
+}
+
+impl Calls for Emulator {
+    fn boot_frames(&mut self, now: Duration) -> Vec<TestFrame> {
+        let mut out = Output::default();
+        self.boot(now, &mut out);
+        out.control
+    }
+
+    fn control(&mut self, now: Duration, frame: &TestFrame) -> Vec<TestFrame> {
+        let mut out = Output::default();
+        self.handle_control(now, frame, &mut out);
+        out.control
+    }
+
+    fn poll_frames(&mut self, now: Duration) -> Vec<TestFrame> {
+        let mut out = Output::default();
+        self.poll(now, &mut out);
+        out.control
+    }
+}
 
 fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
@@ -42,10 +70,10 @@ fn state(x: f64, v: f64, phi: f64, omega: f64) -> PlantState {
 /// A booted, operational pair whose power-on state is `x0`, `phi0` (received at 0).
 fn operational(setup: &Setup, x0: f64, phi0: f64) -> Emulator {
     let mut emu = Emulator::new(setup);
-    let boot: Vec<TestFrame> = emu.boot(ms(0));
+    let boot: Vec<TestFrame> = emu.boot_frames(ms(0));
     assert_eq!(ids(&boot), vec![0x702, 0x703]);
     emu.on_plant_state(ms(0), &state(x0, 0.0, phi0, 0.0));
-    let out = emu.handle_control(ms(0), &frame(0x000, &[0x01, 0x00]));
+    let out = emu.control(ms(0), &frame(0x000, &[0x01, 0x00]));
     assert!(out.is_empty());
     emu
 }
@@ -59,7 +87,7 @@ fn ids(frames: &[TestFrame]) -> Vec<u16> {
 
 /// Send a SYNC at `t`; return (cart i32, pendulum u32) from the two TPDOs.
 fn sync(emu: &mut Emulator, t: Duration) -> (i32, u32) {
-    let frames = emu.handle_control(t, &frame(0x080, &[]));
+    let frames = emu.control(t, &frame(0x080, &[]));
     assert_eq!(ids(&frames), vec![0x182, 0x183], "TPDOs on SYNC");
     let word = |f: &TestFrame| <[u8; 4]>::try_from(f.data()).unwrap();
     (
@@ -69,7 +97,7 @@ fn sync(emu: &mut Emulator, t: Duration) -> (i32, u32) {
 }
 
 fn sdo(emu: &mut Emulator, t: Duration, node: u8, request: [u8; 8]) -> [u8; 8] {
-    let frames = emu.handle_control(t, &frame(0x600 + u16::from(node), &request));
+    let frames = emu.control(t, &frame(0x600 + u16::from(node), &request));
     assert_eq!(ids(&frames), vec![0x580 + u16::from(node)]);
     frames[0].data().try_into().unwrap()
 }
@@ -141,7 +169,7 @@ fn rotary_wrap_around_at_the_total_measuring_range() {
         download(0x6002, 0, &4096u32.to_le_bytes()),
     );
     assert_eq!(abort_code(abort), 0x0800_0022);
-    emu.handle_control(ms(2), &frame(0x000, &[0x80, 0x03]));
+    emu.control(ms(2), &frame(0x000, &[0x80, 0x03]));
     let ack = sdo(
         &mut emu,
         ms(3),
@@ -158,7 +186,7 @@ fn rotary_wrap_around_at_the_total_measuring_range() {
         download(0x6002, 0, &4096u32.to_le_bytes()),
     );
     assert_eq!(abort_code(abort), 0x0601_0002);
-    emu.handle_control(ms(4), &frame(0x000, &[0x01, 0x03]));
+    emu.control(ms(4), &frame(0x000, &[0x01, 0x03]));
     let mut at = |phi: f64, t: u64| {
         emu.on_plant_state(ms(t - 1), &state(0.0, 0.0, phi, 0.0));
         sync(&mut emu, ms(t)).1
@@ -170,7 +198,7 @@ fn rotary_wrap_around_at_the_total_measuring_range() {
     assert_eq!(at(TAU + 3.5 * COUNT_RAD, 50), 3);
     assert_eq!(at(-2.0 * TAU - 1.5 * COUNT_RAD, 60), 4094);
     // A preset outside the range is refused, inside it is taken.
-    emu.handle_control(ms(61), &frame(0x000, &[0x80, 0x03]));
+    emu.control(ms(61), &frame(0x000, &[0x80, 0x03]));
     let abort = sdo(
         &mut emu,
         ms(62),
@@ -185,7 +213,7 @@ fn rotary_wrap_around_at_the_total_measuring_range() {
         download(0x6003, 0, &4000u32.to_le_bytes()),
     );
     assert_eq!(ack[0], 0x60);
-    emu.handle_control(ms(63), &frame(0x000, &[0x01, 0x03]));
+    emu.control(ms(63), &frame(0x000, &[0x01, 0x03]));
     emu.on_plant_state(
         ms(69),
         &state(
@@ -310,14 +338,14 @@ fn sdo_objects_and_aborts() {
 fn no_tpdo_before_operational() {
     let setup = Setup::from_config(&Config::default()).unwrap();
     let mut emu = Emulator::new(&setup);
-    let _: Vec<TestFrame> = emu.boot(ms(0));
-    assert!(emu.handle_control(ms(10), &frame(0x080, &[])).is_empty());
-    emu.handle_control(ms(11), &frame(0x000, &[0x01, 0x02]));
+    let _: Vec<TestFrame> = emu.boot_frames(ms(0));
+    assert!(emu.control(ms(10), &frame(0x080, &[])).is_empty());
+    emu.control(ms(11), &frame(0x000, &[0x01, 0x02]));
     // Only the cart encoder was started.
-    let frames = emu.handle_control(ms(20), &frame(0x080, &[]));
+    let frames = emu.control(ms(20), &frame(0x080, &[]));
     assert_eq!(ids(&frames), vec![0x182]);
-    emu.handle_control(ms(21), &frame(0x000, &[0x02, 0x00]));
-    assert!(emu.handle_control(ms(30), &frame(0x080, &[])).is_empty());
+    emu.control(ms(21), &frame(0x000, &[0x02, 0x00]));
+    assert!(emu.control(ms(30), &frame(0x080, &[])).is_empty());
 }
 
 #[test]
@@ -325,7 +353,7 @@ fn heartbeats_of_both_nodes() {
     let setup = Setup::from_config(&Config::default()).unwrap();
     let mut emu = operational(&setup, 0.0, 0.0);
     assert_eq!(emu.next_deadline(), Some(ms(100)));
-    let frames: Vec<TestFrame> = emu.poll(ms(100));
+    let frames: Vec<TestFrame> = emu.poll_frames(ms(100));
     assert_eq!(ids(&frames), vec![0x702, 0x703]);
     assert!(frames.iter().all(|f| f.data() == [0x05]));
 }
@@ -401,7 +429,7 @@ fn silent_fault_drops_the_tpdo() {
     }]);
     let mut seen = Vec::new();
     for k in 1..=5u64 {
-        let frames = emu.handle_control(ms(10 * k), &frame(0x080, &[]));
+        let frames = emu.control(ms(10 * k), &frame(0x080, &[]));
         seen.push(ids(&frames));
     }
     assert_eq!(
@@ -416,7 +444,7 @@ fn silent_fault_drops_the_tpdo() {
     );
     assert_eq!(emu.pendulum().stats().tpdos_suppressed, 2);
     // The heartbeat goes on.
-    let hb: Vec<TestFrame> = emu.poll(ms(100));
+    let hb: Vec<TestFrame> = emu.poll_frames(ms(100));
     assert_eq!(ids(&hb), vec![0x702, 0x703]);
 }
 
@@ -442,7 +470,7 @@ fn cyclic_timer_replaces_sync() {
         upload_u32(sdo(&mut emu, ms(1), 3, upload(0x1800, 5))) & 0xFFFF,
         20
     );
-    let frames = emu.handle_control(ms(10), &frame(0x080, &[]));
+    let frames = emu.control(ms(10), &frame(0x080, &[]));
     assert_eq!(
         ids(&frames),
         vec![0x182],
@@ -450,7 +478,7 @@ fn cyclic_timer_replaces_sync() {
     );
     let mut times = Vec::new();
     for t in 2..=70u64 {
-        let frames: Vec<TestFrame> = emu.poll(ms(t));
+        let frames: Vec<TestFrame> = emu.poll_frames(ms(t));
         if ids(&frames).contains(&0x183) {
             times.push(t);
         }
@@ -458,7 +486,7 @@ fn cyclic_timer_replaces_sync() {
     assert_eq!(times, vec![21, 41, 61]);
     // Back to SYNC.
     sdo(&mut emu, ms(71), 3, download(0x6200, 0, &[0, 0]));
-    let frames = emu.handle_control(ms(80), &frame(0x080, &[]));
+    let frames = emu.control(ms(80), &frame(0x080, &[]));
     assert_eq!(ids(&frames), vec![0x182, 0x183]);
 }
 
@@ -468,9 +496,9 @@ fn reset_node_counts_from_zero_again() {
     let mut emu = operational(&setup, 0.0, 0.0);
     emu.on_plant_state(ms(5), &state(0.01, 0.0, 0.0, 0.0));
     assert_eq!(sync(&mut emu, ms(10)).0, 1_000);
-    let boot = emu.handle_control(ms(11), &frame(0x000, &[0x81, 0x02]));
+    let boot = emu.control(ms(11), &frame(0x000, &[0x81, 0x02]));
     assert_eq!(ids(&boot), vec![0x702]);
-    emu.handle_control(ms(12), &frame(0x000, &[0x01, 0x00]));
+    emu.control(ms(12), &frame(0x000, &[0x01, 0x00]));
     assert_eq!(sync(&mut emu, ms(20)).0, 0);
 }
 
@@ -486,15 +514,12 @@ fn malformed_and_unexpected_frames_are_counted() {
     emu.handle_plant_link(ms(1), &fd);
     let good: TestFrame = state(0.001, 0.0, 0.0, 0.0).to_frame().unwrap();
     emu.handle_plant_link(ms(2), &good);
-    assert!(emu.handle_control(ms(3), &frame(0x602, &[0x40])).is_empty());
-    assert!(emu.handle_control(ms(3), &frame(0x000, &[0x01])).is_empty());
-    assert!(emu.handle_control(ms(3), &frame(0x181, &[0; 6])).is_empty());
+    assert!(emu.control(ms(3), &frame(0x602, &[0x40])).is_empty());
+    assert!(emu.control(ms(3), &frame(0x000, &[0x01])).is_empty());
+    assert!(emu.control(ms(3), &frame(0x181, &[0; 6])).is_empty());
     // Normal traffic of other nodes is not unexpected.
-    assert!(emu.handle_control(ms(3), &frame(0x701, &[0x05])).is_empty());
-    assert!(
-        emu.handle_control(ms(3), &frame(0x000, &[0x01, 0x01]))
-            .is_empty()
-    );
+    assert!(emu.control(ms(3), &frame(0x701, &[0x05])).is_empty());
+    assert!(emu.control(ms(3), &frame(0x000, &[0x01, 0x01])).is_empty());
     let c = emu.counters();
     assert_eq!(c.plant_link_malformed, 3);
     assert_eq!(c.plant_states, 2);
@@ -573,11 +598,11 @@ proptest::proptest! {
                 emu.handle_plant_link(t, &frame(id, &data));
                 emu.on_plant_state(t, &state(x, v, x, v));
             } else {
-                for f in emu.handle_control(t, &frame(id, &data)) {
+                for f in emu.control(t, &frame(id, &data)) {
                     proptest::prop_assert!(f.data().len() <= 8);
                 }
             }
-            let _: Vec<TestFrame> = emu.poll(t);
+            let _: Vec<TestFrame> = emu.poll_frames(t);
         }
     }
 }

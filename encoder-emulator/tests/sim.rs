@@ -5,7 +5,8 @@ use std::time::Duration;
 use bus::sim::{SimBus, SimConfig, SimPort};
 use bus::{Bus, Frame, Received};
 use embedded_can::{Frame as _, StandardId};
-use encoder_emulator::{RunError, Summary, run, run_with_clock};
+use emulator::{RunError, Summary, Truth, serve};
+use encoder_emulator::EncoderReport;
 use protocol::plant_link::PlantState;
 use rig::{Config, EncoderRole, SensorFault};
 use tokio::sync::oneshot;
@@ -20,12 +21,12 @@ struct Rig {
     master: SimPort,
     drive: SimPort,
     stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary, RunError>>,
+    task: JoinHandle<Result<Summary<EncoderReport>, RunError>>,
     start: Instant,
 }
 
-/// Start the emulator on fresh buses; `exact` runs it with the simulated bus's clock.
-fn start(config: Config, exact: bool) -> Rig {
+/// Start the emulator on fresh buses, taking the truth from the plant link.
+fn start(config: Config) -> Rig {
     let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
     let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
     let master = control.port("controller");
@@ -36,14 +37,8 @@ fn start(config: Config, exact: bool) -> Rig {
     let shutdown = async {
         let _ = stopped.await;
     };
-    let task = tokio::spawn(async move {
-        if exact {
-            let clock = control.clone();
-            run_with_clock(config, encoders, truth, move || clock.now(), shutdown).await
-        } else {
-            run(config, encoders, truth, shutdown).await
-        }
-    });
+    let node = encoder_emulator::node(&config).unwrap();
+    let task = tokio::spawn(serve(node, encoders, truth, Truth::Link, shutdown));
     Rig {
         master,
         drive,
@@ -76,7 +71,7 @@ impl Rig {
         self.drive.send(&frame).await.unwrap();
     }
 
-    async fn stop(mut self) -> Summary {
+    async fn stop(mut self) -> Summary<EncoderReport> {
         let _ = self.stop.take().unwrap().send(());
         timeout(Duration::from_secs(1), self.task)
             .await
@@ -96,7 +91,7 @@ fn i32_of(frame: &Frame) -> i32 {
 
 #[tokio::test(start_paused = true)]
 async fn boots_answers_sync_and_stops_cleanly() {
-    let mut rig = start(Config::default(), false);
+    let mut rig = start(Config::default());
     // Boot-up messages of both nodes.
     rig.expect(Duration::from_millis(5), |f| {
         id_of(f) == 0x702 && f.data() == [0]
@@ -168,10 +163,10 @@ async fn boots_answers_sync_and_stops_cleanly() {
     .await;
 
     let summary = rig.stop().await;
-    assert_eq!(summary.nodes[0].tpdos_sent, u64::from(cycles));
-    assert_eq!(summary.nodes[1].tpdos_sent, u64::from(cycles));
-    assert_eq!(summary.counters.malformed, 0);
-    assert!(summary.counters.plant_states >= u64::from(cycles) * 10);
+    assert_eq!(summary.report.nodes[0].tpdos_sent, u64::from(cycles));
+    assert_eq!(summary.report.nodes[1].tpdos_sent, u64::from(cycles));
+    assert_eq!(summary.report.counters.malformed, 0);
+    assert!(summary.report.counters.plant_states >= u64::from(cycles) * 10);
     assert_eq!(summary.send_failures, 0);
 }
 
@@ -183,7 +178,7 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
         at_s: 0.1,
         duration_s: 0.05,
     }];
-    let mut rig = start(config, true);
+    let mut rig = start(config);
     rig.expect(Duration::from_millis(5), |f| id_of(f) == 0x703)
         .await;
     rig.publish(PlantState::default()).await;
@@ -233,6 +228,6 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
     assert_eq!(silent, vec![10, 11, 12, 13, 14]);
     assert!(cart_answers.iter().flatten().all(|&v| v == 123_456));
     let summary = rig.stop().await;
-    assert_eq!(summary.counters.malformed, 1);
-    assert_eq!(summary.nodes[0].tpdos_suppressed, 5);
+    assert_eq!(summary.report.counters.malformed, 1);
+    assert_eq!(summary.report.nodes[0].tpdos_suppressed, 5);
 }

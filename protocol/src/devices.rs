@@ -7,6 +7,9 @@
 
 use crate::od::{self, Access, DataType, Index, ObjectAddr};
 
+/// 0x1018 sub 1 of every emulated device of the rig (unregistered, vendor-specific range).
+pub const VENDOR_ID: u32 = 0x0000_0E7D;
+
 /// One object dictionary entry of a device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ObjectDescription {

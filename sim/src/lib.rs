@@ -19,6 +19,8 @@ use std::time::Duration;
 
 use bus::sim::{SimBus, SimConfig, SimFaults, TapRecord};
 use bus::{Frame, Timestamp};
+use emulator::truth::SamplingHub;
+use emulator::{RunError, Truth, serve};
 use protocol::plant_link::PlantState;
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -167,18 +169,20 @@ pub async fn run_async(
     let stopped = |mut rx: watch::Receiver<bool>| async move {
         let _ = rx.wait_for(|s| *s).await;
     };
-    let buses = (&control, &plant_link);
+    // The encoders sample the drive's plant through the hub, not through the plant link.
+    let hub = SamplingHub::new();
+    let rig = (&control, &plant_link, &hub);
     let drive = tokio::spawn(emulator(
         Emulator::Drive,
         config.clone(),
-        buses,
+        rig,
         "drive",
         stopped(stop_rx.clone()),
     ));
     let encoders = tokio::spawn(emulator(
         Emulator::Encoders,
         config.clone(),
-        buses,
+        rig,
         "encoders",
         stopped(stop_rx.clone()),
     ));
@@ -199,7 +203,7 @@ pub async fn run_async(
         .map(|(i, &(who, at))| {
             let (config, stop) = (config.clone(), stopped(stop_rx.clone()));
             let ended = stopped(stop_rx.clone());
-            let (control, plant_link) = (control.clone(), plant_link.clone());
+            let (control, plant_link, hub) = (control.clone(), plant_link.clone(), hub.clone());
             let base = match who {
                 Emulator::Drive => "drive",
                 Emulator::Encoders => "encoders",
@@ -211,7 +215,7 @@ pub async fn run_async(
                     // The run ended before the restart was due.
                     () = ended => return Ok(()),
                 }
-                emulator(who, config, (&control, &plant_link), &name, stop).await
+                emulator(who, config, (&control, &plant_link, &hub), &name, stop).await
             })
         })
         .collect();
@@ -284,33 +288,37 @@ pub async fn run_async(
     })
 }
 
-/// An emulator process on ports called `name` of the two buses, until `stop`. It reads the
-/// control bus's own clock: exact receive-time bookkeeping.
+/// An emulator process on ports called `name` of the two buses, until `stop`. The drive
+/// attaches to the hub as a freshly powered-on plant (a restart replaces the plant the
+/// encoders sample); the encoders sample through the hub.
 fn emulator(
     who: Emulator,
     config: rig::Config,
-    (control, plant_link): (&SimBus, &SimBus),
+    (control, plant_link, hub): (&SimBus, &SimBus, &SamplingHub),
     name: &str,
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> impl Future<Output = Result<(), String>> + Send + 'static {
     let (control_port, plant_port) = (control.port(name), plant_link.port(name));
-    let clock = control.clone();
-    let now = move || clock.now();
+    let truth = match who {
+        Emulator::Drive => Truth::Serve(hub.serve()),
+        Emulator::Encoders => Truth::Sample(hub.sampler()),
+    };
     async move {
-        match who {
-            Emulator::Drive => {
-                drive_emulator::run_with_clock(config, control_port, plant_port, now, stop)
+        let served = match who {
+            Emulator::Drive => match drive_emulator::node(&config) {
+                Ok(node) => serve(node, control_port, plant_port, truth, stop)
                     .await
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
-            }
-            Emulator::Encoders => {
-                encoder_emulator::run_with_clock(config, control_port, plant_port, now, stop)
+                    .map(|_| ()),
+                Err(e) => Err(e.into()),
+            },
+            Emulator::Encoders => match encoder_emulator::node(&config) {
+                Ok(node) => serve(node, control_port, plant_port, truth, stop)
                     .await
-                    .map(|_| ())
-                    .map_err(|e| e.to_string())
-            }
-        }
+                    .map(|_| ()),
+                Err(e) => Err(e.into()),
+            },
+        };
+        served.map_err(|e: RunError| e.to_string())
     }
 }
 

@@ -67,7 +67,7 @@ struct Bench {
     /// Every control-bus frame the drive sent, with the time.
     sent: Vec<(Duration, TestFrame)>,
     /// Every plant state the drive published.
-    plant: Vec<PlantState>,
+    plant_link: Vec<PlantState>,
     sync_counter: u8,
 }
 
@@ -77,7 +77,7 @@ impl Bench {
             node: DriveNode::new(config),
             now: Duration::ZERO,
             sent: Vec::new(),
-            plant: Vec::new(),
+            plant_link: Vec::new(),
             sync_counter: 0,
         };
         let out = boot(&mut bench.node, Duration::ZERO);
@@ -90,10 +90,10 @@ impl Bench {
     }
 
     fn collect(&mut self, out: Output<TestFrame>) -> Vec<TestFrame> {
-        self.sent.extend(out.frames.iter().map(|f| (self.now, *f)));
-        self.plant
-            .extend(out.plant.into_iter().map(|(_, state)| state));
-        out.frames
+        self.sent.extend(out.control.iter().map(|f| (self.now, *f)));
+        self.plant_link
+            .extend(out.plant_link.into_iter().map(|(_, state)| state));
+        out.control
     }
 
     /// Deliver a frame now; the drive's immediate answer.
@@ -105,7 +105,7 @@ impl Bench {
     /// Let time pass to `t`, polling at every deadline the node asks for.
     fn run_until(&mut self, t: Duration) {
         loop {
-            let deadline = self.node.next_deadline();
+            let deadline = self.node.next_deadline().expect("stepping on the timer");
             if deadline > t {
                 break;
             }
@@ -204,7 +204,7 @@ impl Bench {
     }
 
     fn last(&self) -> PlantState {
-        *self.plant.last().unwrap()
+        *self.plant_link.last().unwrap()
     }
 }
 
@@ -230,7 +230,7 @@ fn boots_into_pre_operational_and_switch_on_disabled() {
     assert_eq!(beats.len(), 10, "a heartbeat every 100 ms");
     assert!(beats.iter().all(|f| f.data() == [0x7F]));
     // Published ground truth at the physics rate, held at the initial state.
-    assert_eq!(bench.plant.len(), 1000);
+    assert_eq!(bench.plant_link.len(), 1000);
     assert!((bench.last().time_s - 1.0).abs() < 1e-12);
     assert_eq!(bench.last().position, [0.0, 0.0]);
 }
@@ -683,14 +683,14 @@ fn pendulum_is_held_until_enabled_and_kicks_count_from_release() {
     assert!(falling.position[1] > held.position[1], "released");
     // The kick 50 ms after release: the angular velocity jumps by 0.5 rad/s in one step.
     let jump = bench
-        .plant
+        .plant_link
         .windows(2)
         .map(|w| (w[1].time_s, w[1].velocity[1] - w[0].velocity[1]))
         .find(|(_, dv)| *dv > 0.4);
     bench.run_for(ms(100));
     let jump = jump.or_else(|| {
         bench
-            .plant
+            .plant_link
             .windows(2)
             .map(|w| (w[1].time_s, w[1].velocity[1] - w[0].velocity[1]))
             .find(|(_, dv)| *dv > 0.4)
@@ -710,7 +710,7 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     let config = rig::Config::default();
     let mut regular = Bench::new(&config);
     let mut late = DriveNode::new(&config);
-    let states = |out: Output<TestFrame>| out.plant.into_iter().map(|(_, state)| state);
+    let states = |out: Output<TestFrame>| out.plant_link.into_iter().map(|(_, state)| state);
     let mut late_plant: Vec<PlantState> = states(boot(&mut late, Duration::ZERO)).collect();
     let script: Vec<(u64, u16, Vec<u8>)> = {
         let mut s = vec![(5, NMT, vec![0x01, 0x01])];
@@ -734,10 +734,10 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     }
     regular.run_until(ms(600));
     late_plant.extend(states(poll(&mut late, ms(600))));
-    assert_eq!(regular.plant.len(), 600);
+    assert_eq!(regular.plant_link.len(), 600);
     assert_eq!(late_plant.len(), 600);
     let first_difference = regular
-        .plant
+        .plant_link
         .iter()
         .zip(&late_plant)
         .position(|(a, b)| a != b);
@@ -745,7 +745,7 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
         first_difference,
         None,
         "{:?}",
-        first_difference.map(|i| (regular.plant[i], late_plant[i]))
+        first_difference.map(|i| (regular.plant_link[i], late_plant[i]))
     );
     assert!(regular.last().position[0].abs() > 1e-4, "the cart moved");
 }
@@ -763,14 +763,14 @@ fn plant_states_are_published_every_nth_step_on_the_same_trajectory() {
     let _ = boot(&mut some, Duration::ZERO);
     // The decimated drive wakes at its own deadlines only: every fifth step, or a timer.
     let mut wake_ups = 0;
-    while some.next_deadline() <= ms(200) {
-        let t = some.next_deadline();
-        published_some.extend(poll(&mut some, t).plant);
+    while some.next_deadline().unwrap() <= ms(200) {
+        let t = some.next_deadline().unwrap();
+        published_some.extend(poll(&mut some, t).plant_link);
         wake_ups += 1;
     }
-    while all.next_deadline() <= ms(200) {
-        let t = all.next_deadline();
-        published_all.extend(poll(&mut all, t).plant);
+    while all.next_deadline().unwrap() <= ms(200) {
+        let t = all.next_deadline().unwrap();
+        published_all.extend(poll(&mut all, t).plant_link);
     }
     assert_eq!(published_all.len(), 200);
     assert_eq!(published_some.len(), 40);
@@ -917,10 +917,10 @@ fn shutdown_stops_the_axis_and_says_so() {
     bench.cycle(100_000);
     let out = shutdown(&mut bench.node, bench.now + ms(1));
     assert_eq!(bench.node.state(), State::SwitchOnDisabled);
-    let last = out.frames.last().unwrap();
+    let last = out.control.last().unwrap();
     assert_eq!(id_of(last), HEARTBEAT);
     assert_eq!(last.data(), &[0x04]);
-    assert_eq!(out.plant.last().unwrap().1.command, 0.0);
+    assert_eq!(out.plant_link.last().unwrap().1.command, 0.0);
 }
 
 mod properties {

@@ -3,7 +3,7 @@
 //! the interfaces given on the command line, the two SocketCAN buses (the plant link in CAN FD
 //! mode), SIGINT/SIGTERM as the node's shutdown, tracing to stderr, and the exit codes:
 //! 0 success, 1 runtime failure, 2 bad usage or configuration (one line on stderr naming the
-//! offending value).
+//! offending value). Separate processes: the truth travels on the plant link ([`Truth::Link`]).
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -14,6 +14,8 @@ use anyhow::Context;
 use bus::AnyBus;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use rig::{Config, ConfigError};
+
+use crate::{Node, Truth, serve};
 
 /// The name and the one-line description `--help` shows.
 #[derive(Debug, Clone, Copy)]
@@ -61,23 +63,19 @@ fn runtime(error: anyhow::Error) -> Failure {
     Failure { code: 1, error }
 }
 
-/// Run the emulator program: parse the command line, load and `validate` the configuration,
-/// then (unless `print-config`) open the buses and `serve` them until SIGINT or SIGTERM.
-pub fn main<T, E, F>(
+/// Run the emulator program: parse the command line, load the configuration and build the
+/// node from it (which validates it), then (unless `print-config`) open the buses and serve
+/// the node on them until SIGINT or SIGTERM.
+pub fn main<N: Node>(
     program: Program,
-    validate: impl Fn(&Config) -> Result<(), ConfigError>,
-    serve: impl FnOnce(Config, AnyBus, AnyBus, Shutdown) -> F,
-) -> ExitCode
-where
-    F: Future<Output = Result<T, E>>,
-    E: std::error::Error + Send + Sync + 'static,
-{
+    build: impl Fn(&Config) -> Result<N, ConfigError>,
+) -> ExitCode {
     let command = Cli::command().name(program.name).about(program.about);
     let cli = match Cli::from_arg_matches(&command.get_matches()) {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
-    match real_main(&cli, validate, serve) {
+    match real_main(&cli, build) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
             eprintln!("{}: {:#}", program.name, failure.error);
@@ -86,15 +84,10 @@ where
     }
 }
 
-fn real_main<T, E, F>(
+fn real_main<N: Node>(
     cli: &Cli,
-    validate: impl Fn(&Config) -> Result<(), ConfigError>,
-    serve: impl FnOnce(Config, AnyBus, AnyBus, Shutdown) -> F,
-) -> Result<(), Failure>
-where
-    F: Future<Output = Result<T, E>>,
-    E: std::error::Error + Send + Sync + 'static,
-{
+    build: impl Fn(&Config) -> Result<N, ConfigError>,
+) -> Result<(), Failure> {
     let mut config = Config::load(cli.config.as_deref()).map_err(|e| usage(e.into()))?;
     if let Some(iface) = &cli.iface {
         config.bus.control.clone_from(iface);
@@ -102,7 +95,7 @@ where
     if let Some(iface) = &cli.plant_link {
         config.bus.plant_link.clone_from(iface);
     }
-    validate(&config).map_err(|e| usage(e.into()))?;
+    let node = build(&config).map_err(|e| usage(e.into()))?;
     if let Some(Command::PrintConfig) = cli.command {
         print!("{}", config.to_toml_string());
         return Ok(());
@@ -124,7 +117,7 @@ where
         let shutdown = shutdown_signal()
             .context("cannot install the SIGINT/SIGTERM handlers")
             .map_err(runtime)?;
-        serve(config, control, plant_link, shutdown)
+        serve(node, control, plant_link, Truth::Link, shutdown)
             .await
             .map(|_| ())
             .map_err(|e| runtime(e.into()))

@@ -1,0 +1,225 @@
+//! How the true plant state reaches the encoders.
+//!
+//! Between processes (SocketCAN) it travels on the plant link: the drive steps its physics on
+//! a timer and publishes every `drive.plant_state_every`-th state; the encoders take what
+//! arrives and extrapolate from it ([`Truth::Link`]).
+//!
+//! In one process (the simulated rig) the harness wires a [`SamplingHub`] between the drive
+//! and the encoders: the drive steps its physics only when a call comes, and an encoder that is
+//! about to sample asks the hub for the state at its sampling instant ([`PlantSampler`]). The
+//! hub answers at once if the drive has already handled everything up to that instant;
+//! otherwise it asks the drive ([`PlantServer`]) to handle its frames up to the instant and to
+//! advance the physics to it, and waits for that. So the encoders sample exactly the state of
+//! their instant whichever task the scheduler runs first. The drive still publishes every
+//! state on the plant link, for the ground-truth recording.
+
+use std::collections::VecDeque;
+use std::future::poll_fn;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::task::{Poll, Waker};
+use std::time::Duration;
+
+use bus::Timestamp;
+use protocol::plant_link::PlantState;
+
+/// Where a node's true plant state comes from, or goes to besides the plant link.
+#[derive(Debug, Default)]
+pub enum Truth {
+    /// Only the plant link carries it (separate processes).
+    #[default]
+    Link,
+    /// The node owns the plant and answers the samplers of a hub.
+    Serve(PlantServer),
+    /// The node samples through a hub instead of the plant link.
+    Sample(PlantSampler),
+}
+
+/// How far back the hub keeps published states, behind the drive's latest call: for a
+/// sampler whose instant the drive has already passed (a frame for the drive stamped just
+/// after the sampling frame, handled first). More than a simulated bus's lookahead.
+pub const HISTORY: Duration = Duration::from_millis(10);
+
+/// The meeting point of one process's plant owner and its samplers. Cheap to clone.
+#[derive(Debug, Clone, Default)]
+pub struct SamplingHub {
+    shared: Arc<Mutex<Shared>>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    /// The attached server's number; 0 while none ever attached.
+    generation: u64,
+    attached: bool,
+    /// Everything up to this instant is handled: the published states up to it are final.
+    reached: Option<Timestamp>,
+    /// Published states, oldest first, covering [`HISTORY`] behind `reached`.
+    recent: VecDeque<(Timestamp, PlantState)>,
+    /// The latest instant a sampler waits for.
+    wanted: Option<Timestamp>,
+    server: Option<Waker>,
+    samplers: Vec<Waker>,
+    /// Requests the server had to handle (the samplers found it behind).
+    requests: u64,
+}
+
+impl Shared {
+    fn wake_samplers(&mut self) {
+        for waker in self.samplers.drain(..) {
+            waker.wake();
+        }
+    }
+
+    /// The latest published state stamped no later than `at`.
+    fn latest_until(&self, at: Timestamp) -> Option<(Timestamp, PlantState)> {
+        self.recent
+            .iter()
+            .rev()
+            .find(|(stamp, _)| *stamp <= at)
+            .copied()
+    }
+}
+
+impl SamplingHub {
+    /// A hub with no plant attached.
+    pub fn new() -> SamplingHub {
+        SamplingHub::default()
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Shared> {
+        // The state stays consistent under a panic elsewhere: never a second panic.
+        self.shared
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// Attach a freshly powered-on plant owner, replacing any earlier one (a restarted drive).
+    pub fn serve(&self) -> PlantServer {
+        let mut shared = self.lock();
+        shared.generation += 1;
+        shared.attached = true;
+        shared.reached = None;
+        shared.recent.clear();
+        shared.wanted = None;
+        shared.wake_samplers();
+        PlantServer {
+            hub: self.clone(),
+            generation: shared.generation,
+        }
+    }
+
+    /// A sampler of whichever plant owner is attached.
+    pub fn sampler(&self) -> PlantSampler {
+        PlantSampler { hub: self.clone() }
+    }
+
+    /// How many times a sampler found the server behind its instant and had it catch up.
+    pub fn requests(&self) -> u64 {
+        self.lock().requests
+    }
+}
+
+/// The plant owner's end of a [`SamplingHub`]; detaches when dropped (a killed drive).
+#[derive(Debug)]
+pub struct PlantServer {
+    hub: SamplingHub,
+    generation: u64,
+}
+
+impl PlantServer {
+    /// The next instant a sampler waits for: handle the frames up to it, advance to it, then
+    /// report [`PlantServer::advanced`]. Cancel-safe.
+    pub async fn requested(&mut self) -> Timestamp {
+        poll_fn(|cx| {
+            let mut shared = self.hub.lock();
+            if shared.generation == self.generation
+                && let Some(at) = shared.wanted.take()
+            {
+                shared.requests += 1;
+                return Poll::Ready(at);
+            }
+            if !shared
+                .server
+                .as_ref()
+                .is_some_and(|w| w.will_wake(cx.waker()))
+            {
+                shared.server = Some(cx.waker().clone());
+            }
+            Poll::Pending
+        })
+        .await
+    }
+
+    /// Everything up to `at` is handled, and `published` are the states published since the
+    /// last report, stamped, oldest first.
+    pub fn advanced(
+        &self,
+        at: Timestamp,
+        published: impl IntoIterator<Item = (Timestamp, PlantState)>,
+    ) {
+        let mut shared = self.hub.lock();
+        if shared.generation != self.generation {
+            return;
+        }
+        shared.recent.extend(published);
+        let reached = shared.reached.map_or(at, |r| r.max(at));
+        shared.reached = Some(reached);
+        if shared.wanted.is_some_and(|wanted| wanted <= reached) {
+            shared.wanted = None;
+        }
+        while shared.recent.len() > 1
+            && shared
+                .recent
+                .front()
+                .is_some_and(|(stamp, _)| *stamp + HISTORY < reached)
+        {
+            shared.recent.pop_front();
+        }
+        if !shared.samplers.is_empty() {
+            shared.wake_samplers();
+        }
+    }
+}
+
+impl Drop for PlantServer {
+    fn drop(&mut self) {
+        let mut shared = self.hub.lock();
+        if shared.generation == self.generation {
+            shared.attached = false;
+            shared.wanted = None;
+            shared.server = None;
+            shared.wake_samplers();
+        }
+    }
+}
+
+/// A sampler's end of a [`SamplingHub`].
+#[derive(Debug, Clone)]
+pub struct PlantSampler {
+    hub: SamplingHub,
+}
+
+impl PlantSampler {
+    /// The true state at `at`: the latest state the plant owner published up to `at` once it
+    /// has handled everything up to `at`, with its stamp. `None` while no owner is attached
+    /// (the drive is not running) or it has published nothing up to `at`.
+    pub async fn state_at(&mut self, at: Timestamp) -> Option<(Timestamp, PlantState)> {
+        poll_fn(|cx| {
+            let mut shared = self.hub.lock();
+            if !shared.attached {
+                return Poll::Ready(None);
+            }
+            if shared.reached.is_some_and(|reached| reached >= at) {
+                return Poll::Ready(shared.latest_until(at));
+            }
+            shared.wanted = Some(shared.wanted.map_or(at, |wanted| wanted.max(at)));
+            if let Some(server) = shared.server.take() {
+                server.wake();
+            }
+            if !shared.samplers.iter().any(|w| w.will_wake(cx.waker())) {
+                shared.samplers.push(cx.waker().clone());
+            }
+            Poll::Pending
+        })
+        .await
+    }
+}
