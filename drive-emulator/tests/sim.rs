@@ -257,3 +257,80 @@ async fn sdo_answers_on_the_sim_bus() {
     );
     rig.stop().await;
 }
+
+/// The plant link of a drive commanded like the controller does it: boot, enable in cyclic
+/// synchronous velocity, 0.1 m/s from the sixth cycle, 600 ms in all.
+async fn truth_of_a_scripted_run(served: bool) -> Vec<(bus::Timestamp, PlantState)> {
+    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
+    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
+    let mut master = control.port("controller");
+    let mut tap = plant_link.tap();
+    let (stop, stopped) = oneshot::channel::<()>();
+    // Kept for the whole run: the served drive steps only when called.
+    let hub = SamplingHub::new();
+    let source = if served {
+        Truth::Serve(hub.serve())
+    } else {
+        Truth::Link
+    };
+    let drive = tokio::spawn(serve(
+        drive_emulator::node(&Config::default()).unwrap(),
+        control.port("drive"),
+        plant_link.port("drive"),
+        source,
+        async {
+            let _ = stopped.await;
+        },
+    ));
+    let start = Instant::now();
+    master.send(&classic(0x000, &[0x01, 0x00])).await.unwrap();
+    for k in 1..=60u32 {
+        sleep_until(start + Duration::from_millis(10 * u64::from(k))).await;
+        master
+            .send(&classic(0x080, &[(k % 240) as u8]))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_micros(300)).await;
+        let controlword: u16 = match k {
+            1 => 0x06,
+            2 => 0x07,
+            _ => 0x0F,
+        };
+        let target: i32 = if k > 5 { 100_000 } else { 0 };
+        let mut rpdo = controlword.to_le_bytes().to_vec();
+        rpdo.extend_from_slice(&target.to_le_bytes());
+        master.send(&classic(0x201, &rpdo)).await.unwrap();
+        if k % 10 == 1 {
+            master.send(&classic(0x77F, &[0x05])).await.unwrap();
+        }
+    }
+    let _ = stop.send(());
+    let summary = drive.await.unwrap().unwrap();
+    assert_eq!(summary.plant_send_failures, 0);
+    assert_eq!(summary.plant_states_sent, summary.report.physics_steps + 1);
+    let mut truth = Vec::new();
+    while let Some(record) = tap.try_recv() {
+        truth.push((
+            record.timestamp,
+            PlantState::from_frame(&record.frame).unwrap(),
+        ));
+    }
+    truth
+}
+
+#[tokio::test(start_paused = true)]
+async fn stepping_on_demand_publishes_the_same_truth_as_the_physics_timer() {
+    let served = truth_of_a_scripted_run(true).await;
+    let timed = truth_of_a_scripted_run(false).await;
+    assert_eq!(served, timed);
+    // One state per step, each stamped with the end of its step, then the last words.
+    let epoch = SimConfig::default().epoch;
+    let steps = &served[..served.len() - 1];
+    assert!(steps.len() >= 600, "{}", steps.len());
+    for (k, (stamp, state)) in (1u64..).zip(steps) {
+        assert_eq!(stamp.since_epoch(), epoch + Duration::from_millis(k));
+        assert!((state.time_s - k as f64 * 1e-3).abs() < 1e-12, "{state:?}");
+    }
+    let moved = steps.last().unwrap().1.position[0];
+    assert!(moved > 0.03 && moved < 0.06, "cart at {moved} m");
+}

@@ -457,3 +457,22 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
     );
     Ok(summary)
 }
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    #[test]
+    fn a_failing_send_is_logged_once_then_counted_every_interval() {
+        let mut warnings = SendWarnings::default();
+        // A 1 kHz stream that fails for 12 s.
+        let reports: Vec<(u64, u64)> = (0..12_000u64)
+            .filter_map(|k| {
+                let now = Timestamp::new(Duration::from_millis(k));
+                warnings.failed(now).map(|n| (k, n))
+            })
+            .collect();
+        assert_eq!(reports, [(0, 1), (5000, 5000), (10_000, 5000)]);
+        assert_eq!(warnings.failures(), 12_000);
+    }
+}

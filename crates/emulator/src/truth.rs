@@ -223,3 +223,85 @@ impl PlantSampler {
         .await
     }
 }
+
+#[cfg(test)]
+mod test {
+    use super::*;
+
+    fn at(ms: u64) -> Timestamp {
+        Timestamp::new(Duration::from_millis(ms))
+    }
+
+    fn state(x: f64) -> PlantState {
+        PlantState {
+            position: [x, 0.0],
+            ..PlantState::default()
+        }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_sampler_waits_until_the_server_has_reached_its_instant() {
+        let hub = SamplingHub::new();
+        let mut server = hub.serve();
+        let mut sampler = hub.sampler();
+        let waiting = tokio::spawn(async move { sampler.state_at(at(5)).await });
+        assert_eq!(server.requested().await, at(5));
+        assert!(!waiting.is_finished());
+        // Up to 4 ms is not enough; 5 ms is.
+        server.advanced(at(4), [(at(3), state(3.0)), (at(4), state(4.0))]);
+        tokio::task::yield_now().await;
+        assert!(!waiting.is_finished());
+        assert_eq!(server.requested().await, at(5), "asked again");
+        server.advanced(at(5), [(at(5), state(5.0))]);
+        assert_eq!(waiting.await.unwrap(), Some((at(5), state(5.0))));
+        assert_eq!(hub.requests(), 2);
+        // An instant already passed is answered at once with the state published up to it.
+        let mut sampler = hub.sampler();
+        assert_eq!(sampler.state_at(at(4)).await, Some((at(4), state(4.0))));
+        assert_eq!(sampler.state_at(at(2)).await, None, "nothing before 3 ms");
+        assert_eq!(hub.requests(), 2);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn without_a_server_a_sampler_gets_nothing_at_once() {
+        let hub = SamplingHub::new();
+        let mut sampler = hub.sampler();
+        assert_eq!(sampler.state_at(at(1)).await, None, "never attached");
+        let server = hub.serve();
+        server.advanced(at(1), [(at(1), state(1.0))]);
+        let waiting = tokio::spawn(async move { sampler.state_at(at(9)).await });
+        tokio::task::yield_now().await;
+        // The drive is killed while the encoders wait.
+        drop(server);
+        assert_eq!(waiting.await.unwrap(), None);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_restarted_server_replaces_the_plant() {
+        let hub = SamplingHub::new();
+        let old = hub.serve();
+        old.advanced(at(10), [(at(10), state(1.0))]);
+        let new = hub.serve();
+        // The old plant's reports and its end change nothing.
+        old.advanced(at(20), [(at(20), state(2.0))]);
+        drop(old);
+        new.advanced(at(12), [(at(12), state(0.5))]);
+        let mut sampler = hub.sampler();
+        assert_eq!(sampler.state_at(at(12)).await, Some((at(12), state(0.5))));
+        assert_eq!(
+            sampler.state_at(at(11)).await,
+            None,
+            "the old states are gone"
+        );
+    }
+
+    #[test]
+    fn the_history_covers_the_window_behind_the_latest_call() {
+        let hub = SamplingHub::new();
+        let server = hub.serve();
+        server.advanced(at(30), (1..=30).map(|k| (at(k), state(k as f64))));
+        let shared = hub.lock();
+        let stamps: Vec<_> = shared.recent.iter().map(|(t, _)| *t).collect();
+        assert_eq!(stamps, (20..=30).map(at).collect::<Vec<_>>());
+    }
+}
