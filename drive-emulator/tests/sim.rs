@@ -3,93 +3,51 @@
 
 use std::time::Duration;
 
-use bus::sim::{SimBus, SimConfig, SimPort};
-use bus::{Bus, Frame, Received};
+use bus::sim::{SimBus, SimConfig};
+use bus::{Bus, Frame};
 use drive_emulator::DriveReport;
-use embedded_can::{Frame as _, StandardId};
+use emulator::testing::{SimRig, classic, scripted_command};
 use emulator::truth::SamplingHub;
-use emulator::{RunError, Summary, Truth, serve};
+use emulator::{Truth, serve};
 use protocol::cia402::State;
 use protocol::plant_link::PlantState;
 use rig::Config;
 use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tokio::time::{Instant, sleep_until, timeout};
-
-fn classic(id: u16, data: &[u8]) -> Frame {
-    Frame::new(StandardId::new(id).unwrap(), data).unwrap()
-}
+use tokio::time::{Instant, sleep_until};
 
 fn id_of(frame: &Frame) -> u32 {
     frame.raw_id()
 }
 
-struct Rig {
-    master: SimPort,
-    truth: SimPort,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary<DriveReport>, RunError>>,
-    start: Instant,
-}
+type Rig = SimRig<DriveReport>;
 
 /// Start the drive on fresh buses; `served` has it step on demand for a sampling hub, as in the
 /// simulated rig, instead of on its physics timer.
 fn start(config: Config, served: bool) -> Rig {
-    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
-    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
-    let master = control.port("controller");
-    let truth = plant_link.port("encoders");
-    let drive_control = control.port("drive");
-    let drive_plant = plant_link.port("drive");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let shutdown = async {
-        let _ = stopped.await;
-    };
     let source = if served {
         Truth::Serve(SamplingHub::new().serve())
     } else {
         Truth::Link
     };
-    let node = drive_emulator::node(&config).unwrap();
-    let task = tokio::spawn(serve(node, drive_control, drive_plant, source, shutdown));
-    Rig {
-        master,
-        truth,
-        stop: Some(stop),
-        task,
-        start: Instant::now(),
-    }
+    SimRig::start(drive_emulator::node(&config).unwrap(), source)
 }
 
-impl Rig {
-    /// Receive control-bus frames until one matches, within a deadline.
-    async fn expect(&mut self, within: Duration, want: impl Fn(&Frame) -> bool) -> Received {
-        let deadline = Instant::now() + within;
-        loop {
-            let rx = timeout(deadline - Instant::now(), self.master.recv())
-                .await
-                .expect("a matching frame within the deadline")
-                .expect("bus open");
-            if want(&rx.frame) {
-                return rx;
-            }
-        }
-    }
-
-    async fn send(&mut self, id: u16, data: &[u8]) {
-        self.master.send(&classic(id, data)).await.unwrap();
-    }
-
+/// What the test does with the drive beyond the shared rig.
+trait Drive {
     /// Drain the plant link; the latest state.
+    fn latest_truth(&mut self) -> Option<PlantState>;
+    async fn cycle(&mut self, k: u32, controlword: u16, target: i32) -> (u16, i32);
+}
+
+impl Drive for Rig {
     fn latest_truth(&mut self) -> Option<PlantState> {
         let mut latest = None;
-        while let Some(Ok(rx)) = self.truth.try_recv() {
+        while let Some(Ok(rx)) = self.plant_link.try_recv() {
             latest = Some(PlantState::from_frame(&rx.frame).expect("a valid plant state"));
         }
         latest
     }
 
-    /// One control period at `k`·10 ms: SYNC, the drive's TPDOs, the command, the heartbeat.
     async fn cycle(&mut self, k: u32, controlword: u16, target: i32) -> (u16, i32) {
         sleep_until(self.start + Duration::from_millis(10 * u64::from(k))).await;
         self.send(0x080, &[(k % 240 + 1) as u8]).await;
@@ -106,15 +64,6 @@ impl Rig {
             self.send(0x77F, &[0x05]).await;
         }
         (statusword, velocity)
-    }
-
-    async fn stop(mut self) -> Summary<DriveReport> {
-        let _ = self.stop.take().unwrap().send(());
-        timeout(Duration::from_secs(1), self.task)
-            .await
-            .expect("the drive stops within 1 s")
-            .expect("the task ran")
-            .expect("a clean stop")
     }
 }
 
@@ -196,8 +145,7 @@ async fn heartbeats_flow_and_the_last_one_reports_stopped() {
         (period.as_secs_f64() - 0.1).abs() < 1e-3,
         "heartbeat period {period:?}"
     );
-    let stop = rig.stop.take().unwrap();
-    let _ = stop.send(());
+    rig.request_stop();
     let last = rig
         .expect(Duration::from_millis(50), |f| id_of(f) == 0x701)
         .await;
@@ -291,15 +239,7 @@ async fn truth_of_a_scripted_run(served: bool) -> Vec<(bus::Timestamp, PlantStat
             .await
             .unwrap();
         tokio::time::sleep(Duration::from_micros(300)).await;
-        let controlword: u16 = match k {
-            1 => 0x06,
-            2 => 0x07,
-            _ => 0x0F,
-        };
-        let target: i32 = if k > 5 { 100_000 } else { 0 };
-        let mut rpdo = controlword.to_le_bytes().to_vec();
-        rpdo.extend_from_slice(&target.to_le_bytes());
-        master.send(&classic(0x201, &rpdo)).await.unwrap();
+        master.send(&scripted_command(k)).await.unwrap();
         if k % 10 == 1 {
             master.send(&classic(0x77F, &[0x05])).await.unwrap();
         }

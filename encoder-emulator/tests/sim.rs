@@ -2,83 +2,29 @@
 
 use std::time::Duration;
 
-use bus::sim::{SimBus, SimConfig, SimPort};
-use bus::{Bus, Frame, Received};
-use embedded_can::{Frame as _, StandardId};
-use emulator::{RunError, Summary, Truth, serve};
+use bus::{Bus, Frame};
+use embedded_can::StandardId;
+use emulator::Truth;
+use emulator::testing::{SimRig, classic};
 use encoder_emulator::EncoderReport;
 use protocol::plant_link::PlantState;
 use rig::{Config, EncoderRole, SensorFault};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tokio::time::{Instant, sleep, sleep_until, timeout};
+use tokio::time::{Instant, sleep, sleep_until};
 
-fn classic(id: u16, data: &[u8]) -> Frame {
-    Frame::new(StandardId::new(id).unwrap(), data).unwrap()
-}
-
-struct Rig {
-    master: SimPort,
-    drive: SimPort,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary<EncoderReport>, RunError>>,
-    start: Instant,
-}
+type Rig = SimRig<EncoderReport>;
 
 /// Start the emulator on fresh buses, taking the truth from the plant link.
 fn start(config: Config) -> Rig {
-    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
-    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
-    let master = control.port("controller");
-    let drive = plant_link.port("drive");
-    let encoders = control.port("encoders");
-    let truth = plant_link.port("encoders");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let shutdown = async {
-        let _ = stopped.await;
-    };
-    let node = encoder_emulator::node(&config).unwrap();
-    let task = tokio::spawn(serve(node, encoders, truth, Truth::Link, shutdown));
-    Rig {
-        master,
-        drive,
-        stop: Some(stop),
-        task,
-        start: Instant::now(),
-    }
+    SimRig::start(encoder_emulator::node(&config).unwrap(), Truth::Link)
 }
 
-impl Rig {
-    /// Receive frames until `want` matches one, with a deadline; return it and those before.
-    async fn expect(&mut self, within: Duration, want: impl Fn(&Frame) -> bool) -> Received {
-        let deadline = Instant::now() + within;
-        loop {
-            let rx = timeout(deadline - Instant::now(), self.master.recv())
-                .await
-                .expect("frame within the deadline")
-                .expect("bus open");
-            if want(&rx.frame) {
-                return rx;
-            }
-        }
-    }
-
-    async fn publish(&mut self, state: PlantState) {
-        // `PlantState::to_frame` goes through `embedded_can::Frame::new`, which `bus::Frame`
-        // keeps to classic frames; the FD constructor carries the 48 bytes.
-        let id = StandardId::from(protocol::plant_link::PLANT_STATE_ID);
-        let frame = Frame::fd(id, &state.to_bytes()).unwrap();
-        self.drive.send(&frame).await.unwrap();
-    }
-
-    async fn stop(mut self) -> Summary<EncoderReport> {
-        let _ = self.stop.take().unwrap().send(());
-        timeout(Duration::from_secs(1), self.task)
-            .await
-            .expect("run ends on shutdown")
-            .unwrap()
-            .unwrap()
-    }
+/// Publish a plant state as the drive would.
+async fn publish(rig: &mut Rig, state: PlantState) {
+    // `PlantState::to_frame` goes through `embedded_can::Frame::new`, which `bus::Frame`
+    // keeps to classic frames; the FD constructor carries the 48 bytes.
+    let id = StandardId::from(protocol::plant_link::PLANT_STATE_ID);
+    let frame = Frame::fd(id, &state.to_bytes()).unwrap();
+    rig.plant_link.send(&frame).await.unwrap();
 }
 
 fn id_of(frame: &Frame) -> u32 {
@@ -102,7 +48,7 @@ async fn boots_answers_sync_and_stops_cleanly() {
     })
     .await;
     // Power-on state, then moving at 0.05 m/s and 1 rad/s.
-    rig.publish(PlantState::default()).await;
+    publish(&mut rig, PlantState::default()).await;
     sleep(Duration::from_millis(2)).await;
     rig.master
         .send(&classic(0x000, &[0x01, 0x00]))
@@ -119,12 +65,15 @@ async fn boots_answers_sync_and_stops_cleanly() {
             physics += Duration::from_millis(1);
             sleep_until(physics).await;
             let t = (physics - rig.start).as_secs_f64();
-            rig.publish(PlantState {
-                time_s: t,
-                position: [0.05 * t, 1.0 * t],
-                velocity: [0.05, 1.0],
-                ..PlantState::default()
-            })
+            publish(
+                &mut rig,
+                PlantState {
+                    time_s: t,
+                    position: [0.05 * t, 1.0 * t],
+                    velocity: [0.05, 1.0],
+                    ..PlantState::default()
+                },
+            )
             .await;
         }
         sleep_until(next_sync).await;
@@ -181,7 +130,7 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
     let mut rig = start(config);
     rig.expect(Duration::from_millis(5), |f| id_of(f) == 0x703)
         .await;
-    rig.publish(PlantState::default()).await;
+    publish(&mut rig, PlantState::default()).await;
     sleep(Duration::from_millis(1)).await;
     // Preset the cart encoder to 123456 counts while pre-operational.
     let mut request = [0x23, 0x03, 0x60, 0x00, 0, 0, 0, 0];

@@ -4,18 +4,14 @@
 
 use std::time::Duration;
 
+use bus::Bus;
 use bus::sim::{SimBus, SimConfig, SimPort};
-use bus::{Bus, Frame};
-use embedded_can::{Frame as _, StandardId};
+use emulator::testing::{classic, scripted_command};
 use emulator::truth::SamplingHub;
 use emulator::{Truth, serve};
 use rig::Config;
 use tokio::sync::watch;
 use tokio::time::{Instant, sleep_until, timeout};
-
-fn classic(id: u16, data: &[u8]) -> Frame {
-    Frame::new(StandardId::new(id).unwrap(), data).unwrap()
-}
 
 /// How the encoders get the truth, and whose control port comes first (the bus wakes its
 /// receivers in port order, so that emulator runs first on a frame both receive).
@@ -82,15 +78,7 @@ async fn readings(wiring: Wiring) -> Vec<(u32, Vec<u8>)> {
                 wanted -= 1;
             }
         }
-        let controlword: u16 = match k {
-            1 => 0x06,
-            2 => 0x07,
-            _ => 0x0F,
-        };
-        let target: i32 = if k > 5 { 100_000 } else { 0 };
-        let mut rpdo = controlword.to_le_bytes().to_vec();
-        rpdo.extend_from_slice(&target.to_le_bytes());
-        master.send(&classic(0x201, &rpdo)).await.unwrap();
+        master.send(&scripted_command(k)).await.unwrap();
         if k % 10 == 1 {
             master.send(&classic(0x77F, &[0x05])).await.unwrap();
         }

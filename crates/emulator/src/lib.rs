@@ -12,15 +12,17 @@
 //!   drive and the encoders ([`truth::SamplingHub`]).
 //! - [`program`] — the program around a node: command line, configuration, the SocketCAN
 //!   buses, SIGINT/SIGTERM, tracing, exit codes.
+//! - [`testing`] — a node served on fresh simulated buses, for the emulators' tests.
 //!
 //! The shell never interprets CANopen and never models the plant: that is the nodes' part.
-//! Only [`serve`] and [`program`] touch tokio and the buses.
+//! Only [`serve`], [`program`] and [`testing`] touch tokio and the buses.
 
 #![deny(unsafe_code)]
 
 mod node;
 pub mod program;
 mod serve;
+pub mod testing;
 pub mod truth;
 
 pub use node::{Event, Node, Output};
