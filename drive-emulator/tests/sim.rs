@@ -3,98 +3,51 @@
 
 use std::time::Duration;
 
-use bus::sim::{SimBus, SimConfig, SimPort};
-use bus::{Bus, Frame, Received};
-use drive_emulator::{RunError, Summary, run, run_with_clock};
-use embedded_can::{Frame as _, StandardId};
+use bus::sim::{SimBus, SimConfig};
+use bus::{Bus, Frame};
+use drive_emulator::DriveReport;
+use emulator::testing::{SimRig, classic, scripted_command};
+use emulator::truth::SamplingHub;
+use emulator::{Truth, serve};
 use protocol::cia402::State;
 use protocol::plant_link::PlantState;
 use rig::Config;
 use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tokio::time::{Instant, sleep_until, timeout};
-
-fn classic(id: u16, data: &[u8]) -> Frame {
-    Frame::new(StandardId::new(id).unwrap(), data).unwrap()
-}
+use tokio::time::{Instant, sleep_until};
 
 fn id_of(frame: &Frame) -> u32 {
     frame.raw_id()
 }
 
-struct Rig {
-    master: SimPort,
-    truth: SimPort,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary, RunError>>,
-    start: Instant,
-}
+type Rig = SimRig<DriveReport>;
 
-/// Start the drive on fresh buses; `exact` gives it the simulated bus's clock explicitly.
-fn start(config: Config, exact: bool) -> Rig {
-    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
-    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
-    let master = control.port("controller");
-    let truth = plant_link.port("encoders");
-    let drive_control = control.port("drive");
-    let drive_plant = plant_link.port("drive");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let shutdown = async {
-        let _ = stopped.await;
+/// Start the drive on fresh buses; `served` has it step on demand for a sampling hub, as in the
+/// simulated rig, instead of on its physics timer.
+fn start(config: Config, served: bool) -> Rig {
+    let source = if served {
+        Truth::Serve(SamplingHub::new().serve())
+    } else {
+        Truth::Link
     };
-    let task = tokio::spawn(async move {
-        if exact {
-            let clock = control.clone();
-            run_with_clock(
-                config,
-                drive_control,
-                drive_plant,
-                move || clock.now(),
-                shutdown,
-            )
-            .await
-        } else {
-            run(config, drive_control, drive_plant, shutdown).await
-        }
-    });
-    Rig {
-        master,
-        truth,
-        stop: Some(stop),
-        task,
-        start: Instant::now(),
-    }
+    SimRig::start(drive_emulator::node(&config).unwrap(), source)
 }
 
-impl Rig {
-    /// Receive control-bus frames until one matches, within a deadline.
-    async fn expect(&mut self, within: Duration, want: impl Fn(&Frame) -> bool) -> Received {
-        let deadline = Instant::now() + within;
-        loop {
-            let rx = timeout(deadline - Instant::now(), self.master.recv())
-                .await
-                .expect("a matching frame within the deadline")
-                .expect("bus open");
-            if want(&rx.frame) {
-                return rx;
-            }
-        }
-    }
-
-    async fn send(&mut self, id: u16, data: &[u8]) {
-        self.master.send(&classic(id, data)).await.unwrap();
-    }
-
+/// What the test does with the drive beyond the shared rig.
+trait Drive {
     /// Drain the plant link; the latest state.
+    fn latest_truth(&mut self) -> Option<PlantState>;
+    async fn cycle(&mut self, k: u32, controlword: u16, target: i32) -> (u16, i32);
+}
+
+impl Drive for Rig {
     fn latest_truth(&mut self) -> Option<PlantState> {
         let mut latest = None;
-        while let Some(Ok(rx)) = self.truth.try_recv() {
+        while let Some(Ok(rx)) = self.plant_link.try_recv() {
             latest = Some(PlantState::from_frame(&rx.frame).expect("a valid plant state"));
         }
         latest
     }
 
-    /// One control period at `k`·10 ms: SYNC, the drive's TPDOs, the command, the heartbeat.
     async fn cycle(&mut self, k: u32, controlword: u16, target: i32) -> (u16, i32) {
         sleep_until(self.start + Duration::from_millis(10 * u64::from(k))).await;
         self.send(0x080, &[(k % 240 + 1) as u8]).await;
@@ -111,15 +64,6 @@ impl Rig {
             self.send(0x77F, &[0x05]).await;
         }
         (statusword, velocity)
-    }
-
-    async fn stop(mut self) -> Summary {
-        let _ = self.stop.take().unwrap().send(());
-        timeout(Duration::from_secs(1), self.task)
-            .await
-            .expect("the drive stops within 1 s")
-            .expect("the task ran")
-            .expect("a clean stop")
     }
 }
 
@@ -157,8 +101,8 @@ async fn boot_and_enable(rig: &mut Rig) -> u32 {
 
 #[tokio::test(start_paused = true)]
 async fn boots_enables_and_follows_commands_on_the_sim_bus() {
-    for exact in [false, true] {
-        let mut rig = start(Config::default(), exact);
+    for served in [false, true] {
+        let mut rig = start(Config::default(), served);
         let mut k = boot_and_enable(&mut rig).await;
         // CSV at 0.2 m/s for half a second.
         let mut velocity = 0;
@@ -178,17 +122,21 @@ async fn boots_enables_and_follows_commands_on_the_sim_bus() {
         );
         let summary = rig.stop().await;
         assert_eq!(
-            summary.final_state,
+            summary.report.final_state,
             State::SwitchOnDisabled,
             "stopped at exit"
         );
         // The plant link carries one state per physics step (1 kHz), and nothing was refused.
-        let expected = summary.physics_steps + 1;
+        let expected = summary.report.physics_steps + 1;
         assert_eq!(summary.plant_states_sent, expected);
         assert_eq!(summary.plant_send_failures + summary.send_failures, 0);
-        assert_eq!(summary.counters.malformed, 0);
-        assert_eq!(summary.counters.unexpected, 0);
-        assert!(summary.physics_steps >= 540, "{}", summary.physics_steps);
+        assert_eq!(summary.report.counters.malformed, 0);
+        assert_eq!(summary.report.counters.unexpected, 0);
+        assert!(
+            summary.report.physics_steps >= 540,
+            "{}",
+            summary.report.physics_steps
+        );
     }
 }
 
@@ -209,8 +157,7 @@ async fn heartbeats_flow_and_the_last_one_reports_stopped() {
         (period.as_secs_f64() - 0.1).abs() < 1e-3,
         "heartbeat period {period:?}"
     );
-    let stop = rig.stop.take().unwrap();
-    let _ = stop.send(());
+    rig.request_stop();
     let last = rig
         .expect(Duration::from_millis(50), |f| id_of(f) == 0x701)
         .await;
@@ -240,9 +187,9 @@ async fn silent_controller_gets_emcy_8250_then_8130() {
     let after = Instant::now().saturating_duration_since(silent_from);
     assert!(after < Duration::from_millis(600), "{after:?}");
     let summary = rig.stop().await;
-    assert_eq!(summary.counters.rpdo_timeouts, 1);
-    assert_eq!(summary.counters.heartbeat_losses, 1);
-    assert_eq!(summary.final_state, State::SwitchOnDisabled);
+    assert_eq!(summary.report.counters.rpdo_timeouts, 1);
+    assert_eq!(summary.report.counters.heartbeat_losses, 1);
+    assert_eq!(summary.report.final_state, State::SwitchOnDisabled);
 }
 
 #[tokio::test(start_paused = true)]
@@ -269,4 +216,73 @@ async fn sdo_answers_on_the_sim_bus() {
         &[0x80, 0xFF, 0x2F, 0x00, 0x00, 0x00, 0x02, 0x06]
     );
     rig.stop().await;
+}
+
+/// The plant link of a drive commanded like the controller does it: boot, enable in cyclic
+/// synchronous velocity, 0.1 m/s from the sixth cycle, 600 ms in all.
+async fn truth_of_a_scripted_run(served: bool) -> Vec<(bus::Timestamp, PlantState)> {
+    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
+    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
+    let mut master = control.port("controller");
+    let mut tap = plant_link.tap();
+    let (stop, stopped) = oneshot::channel::<()>();
+    // Kept for the whole run: the served drive steps only when called.
+    let hub = SamplingHub::new();
+    let source = if served {
+        Truth::Serve(hub.serve())
+    } else {
+        Truth::Link
+    };
+    let drive = tokio::spawn(serve(
+        drive_emulator::node(&Config::default()).unwrap(),
+        control.port("drive"),
+        plant_link.port("drive"),
+        source,
+        async {
+            let _ = stopped.await;
+        },
+    ));
+    let start = Instant::now();
+    master.send(&classic(0x000, &[0x01, 0x00])).await.unwrap();
+    for k in 1..=60u32 {
+        sleep_until(start + Duration::from_millis(10 * u64::from(k))).await;
+        master
+            .send(&classic(0x080, &[(k % 240) as u8]))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_micros(300)).await;
+        master.send(&scripted_command(k)).await.unwrap();
+        if k % 10 == 1 {
+            master.send(&classic(0x77F, &[0x05])).await.unwrap();
+        }
+    }
+    let _ = stop.send(());
+    let summary = drive.await.unwrap().unwrap();
+    assert_eq!(summary.plant_send_failures, 0);
+    assert_eq!(summary.plant_states_sent, summary.report.physics_steps + 1);
+    let mut truth = Vec::new();
+    while let Some(record) = tap.try_recv() {
+        truth.push((
+            record.timestamp,
+            PlantState::from_frame(&record.frame).unwrap(),
+        ));
+    }
+    truth
+}
+
+#[tokio::test(start_paused = true)]
+async fn stepping_on_demand_publishes_the_same_truth_as_the_physics_timer() {
+    let served = truth_of_a_scripted_run(true).await;
+    let timed = truth_of_a_scripted_run(false).await;
+    assert_eq!(served, timed);
+    // One state per step, each stamped with the end of its step, then the last words.
+    let epoch = SimConfig::default().epoch;
+    let steps = &served[..served.len() - 1];
+    assert!(steps.len() >= 600, "{}", steps.len());
+    for (k, (stamp, state)) in (1u64..).zip(steps) {
+        assert_eq!(stamp.since_epoch(), epoch + Duration::from_millis(k));
+        assert!((state.time_s - k as f64 * 1e-3).abs() < 1e-12, "{state:?}");
+    }
+    let moved = steps.last().unwrap().1.position[0];
+    assert!(moved > 0.03 && moved < 0.06, "cart at {moved} m");
 }

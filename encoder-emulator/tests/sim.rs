@@ -2,88 +2,29 @@
 
 use std::time::Duration;
 
-use bus::sim::{SimBus, SimConfig, SimPort};
-use bus::{Bus, Frame, Received};
-use embedded_can::{Frame as _, StandardId};
-use encoder_emulator::{RunError, Summary, run, run_with_clock};
+use bus::{Bus, Frame};
+use embedded_can::StandardId;
+use emulator::Truth;
+use emulator::testing::{SimRig, classic};
+use encoder_emulator::EncoderReport;
 use protocol::plant_link::PlantState;
 use rig::{Config, EncoderRole, SensorFault};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tokio::time::{Instant, sleep, sleep_until, timeout};
+use tokio::time::{Instant, sleep, sleep_until};
 
-fn classic(id: u16, data: &[u8]) -> Frame {
-    Frame::new(StandardId::new(id).unwrap(), data).unwrap()
+type Rig = SimRig<EncoderReport>;
+
+/// Start the emulator on fresh buses, taking the truth from the plant link.
+fn start(config: Config) -> Rig {
+    SimRig::start(encoder_emulator::node(&config).unwrap(), Truth::Link)
 }
 
-struct Rig {
-    master: SimPort,
-    drive: SimPort,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary, RunError>>,
-    start: Instant,
-}
-
-/// Start the emulator on fresh buses; `exact` runs it with the simulated bus's clock.
-fn start(config: Config, exact: bool) -> Rig {
-    let control = SimBus::new(SimConfig::classic("vcan0", 1_000_000));
-    let plant_link = SimBus::new(SimConfig::ideal_fd("vcan1"));
-    let master = control.port("controller");
-    let drive = plant_link.port("drive");
-    let encoders = control.port("encoders");
-    let truth = plant_link.port("encoders");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let shutdown = async {
-        let _ = stopped.await;
-    };
-    let task = tokio::spawn(async move {
-        if exact {
-            let clock = control.clone();
-            run_with_clock(config, encoders, truth, move || clock.now(), shutdown).await
-        } else {
-            run(config, encoders, truth, shutdown).await
-        }
-    });
-    Rig {
-        master,
-        drive,
-        stop: Some(stop),
-        task,
-        start: Instant::now(),
-    }
-}
-
-impl Rig {
-    /// Receive frames until `want` matches one, with a deadline; return it and those before.
-    async fn expect(&mut self, within: Duration, want: impl Fn(&Frame) -> bool) -> Received {
-        let deadline = Instant::now() + within;
-        loop {
-            let rx = timeout(deadline - Instant::now(), self.master.recv())
-                .await
-                .expect("frame within the deadline")
-                .expect("bus open");
-            if want(&rx.frame) {
-                return rx;
-            }
-        }
-    }
-
-    async fn publish(&mut self, state: PlantState) {
-        // `PlantState::to_frame` goes through `embedded_can::Frame::new`, which `bus::Frame`
-        // keeps to classic frames; the FD constructor carries the 48 bytes.
-        let id = StandardId::from(protocol::plant_link::PLANT_STATE_ID);
-        let frame = Frame::fd(id, &state.to_bytes()).unwrap();
-        self.drive.send(&frame).await.unwrap();
-    }
-
-    async fn stop(mut self) -> Summary {
-        let _ = self.stop.take().unwrap().send(());
-        timeout(Duration::from_secs(1), self.task)
-            .await
-            .expect("run ends on shutdown")
-            .unwrap()
-            .unwrap()
-    }
+/// Publish a plant state as the drive would.
+async fn publish(rig: &mut Rig, state: PlantState) {
+    // `PlantState::to_frame` goes through `embedded_can::Frame::new`, which `bus::Frame`
+    // keeps to classic frames; the FD constructor carries the 48 bytes.
+    let id = StandardId::from(protocol::plant_link::PLANT_STATE_ID);
+    let frame = Frame::fd(id, &state.to_bytes()).unwrap();
+    rig.plant_link.send(&frame).await.unwrap();
 }
 
 fn id_of(frame: &Frame) -> u32 {
@@ -96,7 +37,7 @@ fn i32_of(frame: &Frame) -> i32 {
 
 #[tokio::test(start_paused = true)]
 async fn boots_answers_sync_and_stops_cleanly() {
-    let mut rig = start(Config::default(), false);
+    let mut rig = start(Config::default());
     // Boot-up messages of both nodes.
     rig.expect(Duration::from_millis(5), |f| {
         id_of(f) == 0x702 && f.data() == [0]
@@ -107,7 +48,7 @@ async fn boots_answers_sync_and_stops_cleanly() {
     })
     .await;
     // Power-on state, then moving at 0.05 m/s and 1 rad/s.
-    rig.publish(PlantState::default()).await;
+    publish(&mut rig, PlantState::default()).await;
     sleep(Duration::from_millis(2)).await;
     rig.master
         .send(&classic(0x000, &[0x01, 0x00]))
@@ -124,12 +65,15 @@ async fn boots_answers_sync_and_stops_cleanly() {
             physics += Duration::from_millis(1);
             sleep_until(physics).await;
             let t = (physics - rig.start).as_secs_f64();
-            rig.publish(PlantState {
-                time_s: t,
-                position: [0.05 * t, 1.0 * t],
-                velocity: [0.05, 1.0],
-                ..PlantState::default()
-            })
+            publish(
+                &mut rig,
+                PlantState {
+                    time_s: t,
+                    position: [0.05 * t, 1.0 * t],
+                    velocity: [0.05, 1.0],
+                    ..PlantState::default()
+                },
+            )
             .await;
         }
         sleep_until(next_sync).await;
@@ -168,10 +112,10 @@ async fn boots_answers_sync_and_stops_cleanly() {
     .await;
 
     let summary = rig.stop().await;
-    assert_eq!(summary.nodes[0].tpdos_sent, u64::from(cycles));
-    assert_eq!(summary.nodes[1].tpdos_sent, u64::from(cycles));
-    assert_eq!(summary.counters.malformed, 0);
-    assert!(summary.counters.plant_states >= u64::from(cycles) * 10);
+    assert_eq!(summary.report.nodes[0].tpdos_sent, u64::from(cycles));
+    assert_eq!(summary.report.nodes[1].tpdos_sent, u64::from(cycles));
+    assert_eq!(summary.report.counters.malformed, 0);
+    assert!(summary.report.counters.plant_states >= u64::from(cycles) * 10);
     assert_eq!(summary.send_failures, 0);
 }
 
@@ -183,10 +127,10 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
         at_s: 0.1,
         duration_s: 0.05,
     }];
-    let mut rig = start(config, true);
+    let mut rig = start(config);
     rig.expect(Duration::from_millis(5), |f| id_of(f) == 0x703)
         .await;
-    rig.publish(PlantState::default()).await;
+    publish(&mut rig, PlantState::default()).await;
     sleep(Duration::from_millis(1)).await;
     // Preset the cart encoder to 123456 counts while pre-operational.
     let mut request = [0x23, 0x03, 0x60, 0x00, 0, 0, 0, 0];
@@ -233,6 +177,6 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
     assert_eq!(silent, vec![10, 11, 12, 13, 14]);
     assert!(cart_answers.iter().flatten().all(|&v| v == 123_456));
     let summary = rig.stop().await;
-    assert_eq!(summary.counters.malformed, 1);
-    assert_eq!(summary.nodes[0].tpdos_suppressed, 5);
+    assert_eq!(summary.report.counters.malformed, 1);
+    assert_eq!(summary.report.nodes[0].tpdos_suppressed, 5);
 }

@@ -17,6 +17,8 @@ pub const LINEAR_ENCODER_NAME: &str = "pendulum-can linear encoder emulator";
 pub const HARDWARE_VERSION: &str = "emulated rev 1";
 /// 0x100A of every emulated device: the project and its version.
 pub const SOFTWARE_VERSION: &str = concat!("pendulum-can ", env!("CARGO_PKG_VERSION"));
+/// 0x1018 sub 1 of every emulated device of the rig (unregistered, vendor-specific range).
+pub const VENDOR_ID: u32 = 0x0000_0E7D;
 
 /// One object dictionary entry of a device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
