@@ -114,6 +114,12 @@ pub enum Setting {
     Pdo(PdoPlan),
     /// A PDO the catalogue does not use: disabled where the device has it.
     Disable { direction: Direction, number: u16 },
+    /// An object written every time, whatever it reads (a preset that sets the position).
+    Command {
+        addr: ObjectAddr,
+        value: SdoData,
+        name: &'static str,
+    },
 }
 
 /// Everything one node is commissioned with, in order.
@@ -138,9 +144,9 @@ pub struct Targets {
     pub target: ObjectAddr,
     /// Preset values of the cart and pendulum encoders (0x6003).
     pub preset_counts: [i32; 2],
-    /// How many RPDOs and TPDOs a device has, at most, for disabling unused ones (CiA 301's
-    /// predefined connection set has 4 of each).
-    pub pdos_per_direction: u16,
+    /// How many RPDOs and TPDOs the drive, the cart encoder and the pendulum encoder have, for
+    /// disabling the unused ones (CiA 301's predefined connection set has 4 of each).
+    pub pdo_counts: [(u16, u16); 3],
 }
 
 /// The plans of the drive and the two encoders, in the order they are commissioned.
@@ -179,7 +185,7 @@ pub fn plan(catalogue: &Catalogue, targets: &Targets) -> [NodePlan; 3] {
         ),
     ];
     let mut drive = vec![sync.clone(), producer.clone()];
-    drive.extend(pdo_settings(&used, targets.pdos_per_direction));
+    drive.extend(pdo_settings(&used, targets.pdo_counts[0]));
     drive.extend([
         Setting::Value {
             addr: od::MODES_OF_OPERATION.sub(0),
@@ -200,7 +206,7 @@ pub fn plan(catalogue: &Catalogue, targets: &Targets) -> [NodePlan; 3] {
             name: "consumer heartbeat time",
         },
     ]);
-    let encoder = |node: NodeId, settings: &PdoSettings, preset: i32| {
+    let encoder = |node: NodeId, settings: &PdoSettings, preset: i32, counts: (u16, u16)| {
         let tpdo = PdoPlan::from_settings(
             Direction::Transmit,
             1,
@@ -208,8 +214,8 @@ pub fn plan(catalogue: &Catalogue, targets: &Targets) -> [NodePlan; 3] {
             settings,
         );
         let mut list = vec![sync.clone(), producer.clone()];
-        list.extend(pdo_settings(&[tpdo], targets.pdos_per_direction));
-        list.push(Setting::Value {
+        list.extend(pdo_settings(&[tpdo], counts));
+        list.push(Setting::Command {
             addr: od::PRESET_VALUE.sub(0),
             value: SdoData::i32(preset),
             name: "preset value",
@@ -228,11 +234,13 @@ pub fn plan(catalogue: &Catalogue, targets: &Targets) -> [NodePlan; 3] {
             nodes.cart_encoder,
             &catalogue.cart_encoder_tpdo1,
             targets.preset_counts[0],
+            targets.pdo_counts[1],
         ),
         encoder(
             nodes.pendulum_encoder,
             &catalogue.pendulum_encoder_tpdo1,
             targets.preset_counts[1],
+            targets.pdo_counts[2],
         ),
     ]
 }
@@ -242,11 +250,15 @@ fn predefined(cob: Option<CobId>) -> CobId {
     cob.expect("PDOs 1..=4 are in the predefined connection set")
 }
 
-/// The used PDOs, and every other PDO number up to `per_direction` disabled.
-fn pdo_settings(used: &[PdoPlan], per_direction: u16) -> Vec<Setting> {
+/// The used PDOs, and every other PDO number up to the device's `(receive, transmit)` counts
+/// disabled.
+fn pdo_settings(used: &[PdoPlan], (receive, transmit): (u16, u16)) -> Vec<Setting> {
     let mut out = Vec::new();
-    for direction in [Direction::Receive, Direction::Transmit] {
-        for number in 1..=per_direction {
+    for (direction, count) in [
+        (Direction::Receive, receive),
+        (Direction::Transmit, transmit),
+    ] {
+        for number in 1..=count {
             match used
                 .iter()
                 .find(|p| p.direction == direction && p.number == number)
@@ -389,6 +401,9 @@ fn is_absent(code: AbortCode) -> bool {
 }
 
 /// One node's plan as a conversation of SDO transfers.
+///
+/// Every write is read back, but for a [`Setting::Command`] (its value is an action, not a
+/// state).
 #[derive(Debug, Clone)]
 pub struct Commissioning {
     settings: Vec<Setting>,
@@ -426,6 +441,7 @@ enum Stage {
     /// An unused PDO: its COB-ID read, then written with the invalid bit.
     DisableRead,
     DisableWrite,
+    DisableVerify,
 }
 
 impl Commissioning {
@@ -454,6 +470,9 @@ impl Commissioning {
                 Setting::Pdo(pdo) => self.pdo_step(pdo, reply.take()),
                 Setting::Disable { direction, number } => {
                     self.disable_step(*direction, *number, reply.take())
+                }
+                Setting::Command { addr, value, name } => {
+                    self.command_step(*addr, *value, name, reply.take())
                 }
             };
             match step {
@@ -666,8 +685,23 @@ impl Commissioning {
                 }),
             },
             (Stage::DisableWrite, Some(Reply::Written)) => {
-                self.tally.disabled += 1;
-                Step::Settled
+                self.stage = Stage::DisableVerify;
+                Step::Ask(Transfer::Upload(addr))
+            }
+            (Stage::DisableVerify, Some(Reply::Data(data))) => match data.to_u32_lossy() {
+                Some(raw) if !PdoCobIdEntry(raw).is_valid() => {
+                    self.tally.disabled += 1;
+                    Step::Settled
+                }
+                _ => Step::Fail(CommissionError::NotKept {
+                    addr,
+                    what,
+                    want: "the invalid bit (31) set".into(),
+                    got: show(data),
+                }),
+            },
+            (Stage::DisableVerify, Some(Reply::Abort(code))) => {
+                Step::Fail(unreadable(addr, &what, code))
             }
             (Stage::DisableWrite, Some(Reply::Abort(code))) => {
                 Step::Fail(CommissionError::Refused {
@@ -679,6 +713,26 @@ impl Commissioning {
                 })
             }
             (_, reply) => Step::Fail(self.out_of_turn(addr, &what, reply)),
+        }
+    }
+
+    fn command_step(
+        &mut self,
+        addr: ObjectAddr,
+        value: SdoData,
+        name: &str,
+        reply: Option<Reply>,
+    ) -> Step {
+        match (&self.stage, reply) {
+            (Stage::Start, _) => {
+                self.stage = Stage::ValueWrite;
+                Step::Ask(Transfer::Download(addr, value))
+            }
+            (Stage::ValueWrite, Some(Reply::Written)) => Step::Settled,
+            (Stage::ValueWrite, Some(Reply::Abort(code))) => {
+                Step::Fail(refused(addr, name, value, code))
+            }
+            (_, reply) => Step::Fail(self.out_of_turn(addr, name, reply)),
         }
     }
 

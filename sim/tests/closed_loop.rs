@@ -578,3 +578,29 @@ fn a_dry_run_never_enables_the_drive_and_never_moves_it() {
     let moved = max_abs(out.truth.iter().map(|(_, s)| s.position[0]));
     assert!(moved < 1e-9, "the cart moved {moved} m");
 }
+
+/// A drive as a vendor ships it (controlword alone in RPDO1, target velocity in RPDO2, the
+/// statusword alone in TPDO1 on change, the actuals in TPDO2 on a timer, no heartbeat): the
+/// master commissions it at boot and the loop balances exactly as on a drive that already
+/// spoke the catalogue.
+#[test]
+fn a_drive_with_its_vendors_factory_mapping_is_commissioned_and_balances() {
+    let text = "[drive]\nfactory = \"vendor\"\n";
+    let vendor = rig::Config::from_toml_str(text).unwrap();
+    let out = run(&vendor, SimOptions::default());
+    let catalogue = run(&rig::Config::default(), SimOptions::default());
+    assert_eq!(out.rows, catalogue.rows, "the same telemetry, row for row");
+    // The vendor drive's RPDO2 was disabled and its TPDOs remapped: no frame on 0x301 after
+    // the boot, and the drive's TPDO1 carries 6 bytes again.
+    let tpdo1 = vendor.catalogue.drive_tpdo1_cob_id().raw();
+    let lengths: Vec<usize> = out
+        .control_frames
+        .iter()
+        .filter(|r| r.frame.raw_id() == u32::from(tpdo1))
+        .map(|r| r.frame.data().len())
+        .collect();
+    assert!(
+        lengths.iter().rev().take(100).all(|&n| n == 6),
+        "{lengths:?}"
+    );
+}

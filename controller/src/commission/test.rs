@@ -225,7 +225,7 @@ fn targets() -> Targets {
         mode: i8::from(ModeOfOperation::CyclicSynchronousVelocity),
         target: od::TARGET_VELOCITY.sub(0),
         preset_counts: [0, -2048],
-        pdos_per_direction: 4,
+        pdo_counts: [(4, 4); 3],
     }
 }
 
@@ -308,7 +308,8 @@ fn a_commissioned_node_is_only_read() {
     assert!(first.writes > 0);
     e.writes.clear();
     commission(&cart, &mut e).unwrap();
-    assert_eq!(e.writes, vec![]);
+    // Only the preset, which sets the position whenever it is written.
+    assert_eq!(e.writes, vec![(0x6003, 0, 0)]);
 }
 
 #[test]
@@ -394,7 +395,7 @@ fn the_plan_lists_every_pdo_number_once_per_direction() {
             .filter(|s| match s {
                 Setting::Pdo(p) => p.direction == dir,
                 Setting::Disable { direction, .. } => *direction == dir,
-                Setting::Value { .. } => false,
+                Setting::Value { .. } | Setting::Command { .. } => false,
             })
             .count()
     };

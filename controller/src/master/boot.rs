@@ -4,14 +4,15 @@
 //!    reset communication (it then sends its boot-up again), until the boot timeout.
 //! 2. Per node, in the order cart encoder, pendulum encoder, drive: **check device type**
 //!    (0x1000) and **check identity** (0x1018 vendor id, product code) against the expected
-//!    values, each skipped when nothing is expected; then **configure**: the node's list of SDO
-//!    transfers, computed from the configuration by [`configuration`].
+//!    values, each skipped when nothing is expected; then **configure**: the node's
+//!    commissioning (every PDO the catalogue uses written in CiA 301's order, the unused ones
+//!    disabled, SYNC, heartbeats, mode, target; only what differs is written, and every write
+//!    is read back — [`crate::commission`]).
 //! 3. **Start**: NMT start to every node. Error control (heartbeat consumption) is the run
 //!    phase's from then on.
 //!
-//! Every SDO step is a list of [`Transfer`]s run one after the other by the same mechanism, so
-//! a longer configuration (every PDO written and read back) only computes a longer list. A node
-//! that fails a step is reported with the step. This module decides; it never sends: frames
+//! The checks are single transfers; the configuration is a conversation whose next transfer
+//! depends on what the node answered. A node that fails a step is reported with the step. This module decides; it never sends: frames
 //! go out through the master's actions.
 
 use std::fmt;
@@ -19,12 +20,31 @@ use std::time::Duration;
 
 use protocol::NodeId;
 use protocol::od;
-use protocol::sdo::SdoData;
 
+use super::MasterError;
+use super::configure::{Configure, ConfigureError};
 use super::nodes::{NodeEvent, NodeTable};
-use super::sdo::{Done, SdoClient, Transfer};
-use super::{Ids, MasterError};
+use super::sdo::{Done, SdoClient, SdoError, Transfer};
+use crate::commission::{self, CommissionError, NodePlan, Targets};
 use crate::plan::Plan;
+
+/// Why a node failed a step of its boot.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StepError {
+    #[error("{0}")]
+    Sdo(SdoError),
+    #[error("{0}")]
+    Commission(CommissionError),
+}
+
+impl From<ConfigureError> for StepError {
+    fn from(error: ConfigureError) -> StepError {
+        match error {
+            ConfigureError::Sdo(e) => StepError::Sdo(e),
+            ConfigureError::Commission(e) => StepError::Commission(e),
+        }
+    }
+}
 
 /// A step of a node's boot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,69 +134,105 @@ pub fn checks(node: NodeId, expected: &Expected) -> Vec<Job> {
     .collect()
 }
 
-/// The configuration of `node` (one of the rig's): encoders get their heartbeat producer and
-/// preset; the drive its heartbeat producer, mode of operation, RPDO deadline, target 0, and
-/// last our heartbeat in its consumer (from then on it watches us).
-pub fn configuration(config: &rig::Config, plan: &Plan, ids: Ids, node: NodeId) -> Vec<Transfer> {
-    let hb_ms = config.timing.heartbeat_period_ms;
-    let heartbeat = Transfer::write(
-        node,
-        od::PRODUCER_HEARTBEAT_TIME.sub(0),
-        SdoData::u16(hb_ms),
-    );
-    if node != ids.drive {
-        let preset = if node == ids.cart {
-            plan.preset_counts[0]
-        } else {
-            plan.preset_counts[1]
-        };
-        return vec![
-            heartbeat,
-            Transfer::write(node, od::PRESET_VALUE.sub(0), SdoData::i32(preset)),
-        ];
-    }
-    let consumer =
-        (u32::from(ids.controller.get()) << 16) | u32::from(config.timing.heartbeat_timeout_ms);
-    vec![
-        heartbeat,
-        Transfer::write(
-            node,
-            od::MODES_OF_OPERATION.sub(0),
-            SdoData::i8(i8::from(plan.mode)),
-        ),
-        Transfer::write(
-            node,
-            od::RPDO1_EVENT_TIMER,
-            SdoData::u16(config.timing.rpdo_timeout_ms() as u16),
-        ),
-        Transfer::write(node, plan.target_object.sub(0), SdoData::i32(0)),
-        Transfer::write(
-            node,
-            od::CONSUMER_HEARTBEAT_TIME.sub(1),
-            SdoData::u32(consumer),
-        ),
-    ]
+/// What the master knows of the devices beyond the configuration: how many PDOs of each
+/// direction the drive, the cart encoder and the pendulum encoder have (from their device
+/// descriptions; CiA 301's predefined connection set, 4 and 4, when none is given).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeviceFacts {
+    pub pdo_counts: [(u16, u16); 3],
 }
 
-/// Every SDO transfer of the boot, node after node: checks, then configuration.
-pub fn jobs(config: &rig::Config, plan: &Plan, ids: Ids, expect: &Expectations) -> Vec<Job> {
-    let mut jobs = Vec::new();
-    for (node, expected) in [
-        (ids.cart, &expect.cart_encoder),
-        (ids.pendulum, &expect.pendulum_encoder),
-        (ids.drive, &expect.drive),
-    ] {
-        jobs.extend(checks(node, expected));
-        jobs.extend(
-            configuration(config, plan, ids, node)
-                .into_iter()
-                .map(|transfer| Job {
-                    step: BootStep::Configure,
-                    transfer,
-                }),
-        );
+impl Default for DeviceFacts {
+    fn default() -> Self {
+        DeviceFacts {
+            pdo_counts: [(4, 4); 3],
+        }
     }
-    jobs
+}
+
+/// The commissioning plans of the drive, the cart encoder and the pendulum encoder.
+pub fn plans(config: &rig::Config, plan: &Plan, facts: &DeviceFacts) -> [NodePlan; 3] {
+    let timing = &config.timing;
+    commission::plan(
+        &config.catalogue,
+        &Targets {
+            heartbeat_period_ms: timing.heartbeat_period_ms,
+            heartbeat_timeout_ms: timing.heartbeat_timeout_ms,
+            rpdo_deadline_ms: u16::try_from(timing.rpdo_timeout_ms()).unwrap_or(u16::MAX),
+            mode: i8::from(plan.mode),
+            target: plan.target_object.sub(0),
+            preset_counts: plan.preset_counts,
+            pdo_counts: facts.pdo_counts,
+        },
+    )
+}
+
+/// One step of the boot over SDO.
+#[derive(Debug, Clone)]
+pub enum Task {
+    /// A single check.
+    Check(Job),
+    /// A node's configuration.
+    Configure(Configure),
+}
+
+impl Task {
+    fn node(&self) -> NodeId {
+        match self {
+            Task::Check(job) => job.transfer.node,
+            Task::Configure(c) => c.node(),
+        }
+    }
+
+    fn step(&self) -> BootStep {
+        match self {
+            Task::Check(job) => job.step,
+            Task::Configure(_) => BootStep::Configure,
+        }
+    }
+}
+
+/// Every SDO step of the boot, node after node (cart encoder, pendulum encoder, drive: the
+/// drive last, so that its heartbeat consumer starts watching the master just before the
+/// run): checks, then the configuration.
+pub fn tasks(
+    config: &rig::Config,
+    plan: &Plan,
+    expect: &Expectations,
+    facts: &DeviceFacts,
+) -> Vec<Task> {
+    let [drive, cart, pendulum] = plans(config, plan, facts);
+    let mut tasks = Vec::new();
+    for (node_plan, expected) in [
+        (cart, &expect.cart_encoder),
+        (pendulum, &expect.pendulum_encoder),
+        (drive, &expect.drive),
+    ] {
+        tasks.extend(
+            checks(node_plan.node, expected)
+                .into_iter()
+                .map(Task::Check),
+        );
+        let tag = tasks.len() as u32;
+        tasks.push(Task::Configure(Configure::new(node_plan, tag)));
+    }
+    tasks
+}
+
+impl Expectations {
+    /// What `devices` expects of each node.
+    pub fn of(devices: &rig::DevicesConfig) -> Expectations {
+        let one = |d: &rig::DeviceConfig| Expected {
+            device_type: d.device_type,
+            vendor_id: d.vendor_id,
+            product_code: d.product_code,
+        };
+        Expectations {
+            drive: one(&devices.drive),
+            cart_encoder: one(&devices.cart_encoder),
+            pendulum_encoder: one(&devices.pendulum_encoder),
+        }
+    }
 }
 
 /// Where the boot is.
@@ -187,7 +243,7 @@ enum State {
         deadline: Duration,
         next_reset: Duration,
     },
-    /// Running job `current` of the list.
+    /// Running task `current` of the list.
     Transfers { current: usize },
     /// Every job done: the nodes are to be started.
     Done,
@@ -210,21 +266,21 @@ pub enum Progress {
 #[derive(Debug, Clone)]
 pub struct Boot {
     state: State,
-    jobs: Vec<Job>,
+    tasks: Vec<Task>,
     boot_timeout_ms: u32,
     reset_interval: Duration,
 }
 
 impl Boot {
-    /// A boot that runs `jobs` once every node is present; it waits `boot_timeout_ms` from time
-    /// 0 for them, resetting a silent one every `reset_interval`.
-    pub fn new(jobs: Vec<Job>, boot_timeout_ms: u32, reset_interval: Duration) -> Boot {
+    /// A boot that runs `tasks` once every node is present; it waits `boot_timeout_ms` from
+    /// time 0 for them, resetting a silent one every `reset_interval`.
+    pub fn new(tasks: Vec<Task>, boot_timeout_ms: u32, reset_interval: Duration) -> Boot {
         Boot {
             state: State::AwaitNodes {
                 deadline: Duration::from_millis(boot_timeout_ms.into()),
                 next_reset: reset_interval,
             },
-            jobs,
+            tasks,
             boot_timeout_ms,
             reset_interval,
         }
@@ -243,13 +299,13 @@ impl Boot {
             (State::AwaitNodes { .. }, _) if table.first_unseen().is_none() => Progress::Present,
             (State::Transfers { current }, Some(NodeEvent::BootUp(node))) => {
                 // A node that rebooted lost what it was given: its steps again, from the first.
-                let Some(first) = self.jobs.iter().position(|j| j.transfer.node == node) else {
+                let Some(first) = self.tasks.iter().position(|task| task.node() == node) else {
                     return Progress::Pending;
                 };
                 if first <= current {
-                    sdo.cancel(self.jobs[current].transfer.node);
+                    sdo.cancel(self.tasks[current].node());
                     sdo.cancel(node);
-                    self.submit(t, first, sdo, frames);
+                    return self.submit(t, first, sdo, frames);
                 }
                 Progress::Pending
             }
@@ -267,24 +323,41 @@ impl Boot {
         self.submit(t, 0, sdo, frames)
     }
 
+    /// Run tasks from `index` on at `t`, until one waits for an answer or fails.
     fn submit<F: embedded_can::Frame>(
         &mut self,
         t: Duration,
-        index: usize,
+        mut index: usize,
         sdo: &mut SdoClient,
         frames: &mut Vec<F>,
     ) -> Progress {
-        match self.jobs.get(index) {
-            Some(job) => {
-                self.state = State::Transfers { current: index };
-                sdo.submit(t, index as u32, job.transfer, frames);
-                Progress::Pending
-            }
-            None => {
+        loop {
+            let Some(task) = self.tasks.get_mut(index) else {
                 self.state = State::Done;
-                Progress::Done
+                return Progress::Done;
+            };
+            self.state = State::Transfers { current: index };
+            match task {
+                Task::Check(job) => {
+                    sdo.submit(t, index as u32, job.transfer, frames);
+                    return Progress::Pending;
+                }
+                Task::Configure(configure) => match configure.start(t, sdo, frames) {
+                    None => return Progress::Pending,
+                    Some(Ok(_)) => index += 1,
+                    Some(Err(error)) => return self.failed(index, error.into()),
+                },
             }
         }
+    }
+
+    fn failed(&self, index: usize, error: StepError) -> Progress {
+        let task = &self.tasks[index];
+        Progress::Failed(MasterError::Step {
+            node: task.node().get(),
+            step: task.step(),
+            error,
+        })
     }
 
     /// A transfer finished at `t`.
@@ -301,13 +374,16 @@ impl Boot {
         if done.tag as usize != current {
             return Progress::Pending;
         }
-        match done.outcome {
-            Ok(_) => self.submit(t, current + 1, sdo, frames),
-            Err(error) => Progress::Failed(MasterError::Step {
-                node: done.transfer.node.get(),
-                step: self.jobs[current].step,
-                error,
-            }),
+        match &mut self.tasks[current] {
+            Task::Check(_) => match done.outcome {
+                Ok(_) => self.submit(t, current + 1, sdo, frames),
+                Err(error) => self.failed(current, StepError::Sdo(error)),
+            },
+            Task::Configure(configure) => match configure.on_done(t, &done, sdo, frames) {
+                None => Progress::Pending,
+                Some(Ok(_)) => self.submit(t, current + 1, sdo, frames),
+                Some(Err(error)) => self.failed(current, error.into()),
+            },
         }
     }
 

@@ -16,6 +16,7 @@
 //!   a rebooted drive configured again; the control step itself is [`crate::control::step`].
 
 pub mod boot;
+pub mod configure;
 pub mod nodes;
 mod run;
 pub mod sdo;
@@ -35,6 +36,7 @@ use crate::control::supervisor::StopCause;
 use crate::plan::Plan;
 use crate::telemetry::Row;
 use boot::{Boot, Expectations, Progress};
+pub use boot::{DeviceFacts, StepError};
 use run::Run;
 use sdo::SdoClient;
 
@@ -51,7 +53,7 @@ pub enum MasterError {
     Step {
         node: u8,
         step: BootStep,
-        error: SdoError,
+        error: StepError,
     },
     #[error("bus {iface}: {source}")]
     Bus { iface: String, source: bus::Error },
@@ -64,9 +66,8 @@ pub struct RunOptions {
     pub duration: Option<Duration>,
     /// Do everything except enabling the drive; log the commands that would be sent.
     pub dry_run: bool,
-    /// What the nodes must report at boot (device type, identity); nothing is checked by
-    /// default.
-    pub expect: Expectations,
+    /// What the device descriptions say of the nodes (their PDO counts).
+    pub devices: DeviceFacts,
 }
 
 /// What a run ended with.
@@ -218,7 +219,12 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
         let ids = Ids::of(&cat);
         let timing = &config.timing;
         let heartbeat_period = Duration::from_millis(timing.heartbeat_period_ms.into());
-        let jobs = boot::jobs(config, &plan, ids, &options.expect);
+        let tasks = boot::tasks(
+            config,
+            &plan,
+            &Expectations::of(&config.devices),
+            &options.devices,
+        );
         let own = HeartbeatRepr {
             node: ids.controller,
             state: NmtState::Operational,
@@ -238,7 +244,7 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
                 cat,
             },
             stage: Stage::Boot(Boot::new(
-                jobs,
+                tasks,
                 timing.boot_timeout_ms,
                 2 * heartbeat_period,
             )),

@@ -19,10 +19,12 @@ use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::sync::SyncRepr;
 use tracing::Level;
 
+use super::configure::{Configure, ConfigureError};
 use super::nodes::NodeEvent;
-use super::sdo::Transfer;
+use super::sdo::Done;
 use super::stop::Stop;
 use super::{Ids, Out, Report, RunOptions, Shared, boot};
+use crate::commission::Tally;
 use crate::control::reference::Reference;
 use crate::control::step::{Command, ControlStep, Measurement, Phase};
 use crate::control::supervisor::{Limits, StopCause};
@@ -42,7 +44,7 @@ pub(super) struct Setup {
     re_enable: bool,
     position_from_drive: bool,
     /// The drive's configuration, run again after it rebooted.
-    drive_configuration: Vec<Transfer>,
+    drive_configuration: Configure,
     ids: Ids,
 }
 
@@ -67,7 +69,9 @@ impl Setup {
         let swing = plan
             .swing_up
             .then(|| swing_up_for(config, plan.sample_period_s));
-        let drive_configuration = boot::configuration(config, &plan, ids, ids.drive);
+        let [drive_plan, _, _] = boot::plans(config, &plan, &options.devices);
+        // Tagged past every boot task: the boot's transfers are all done by then.
+        let drive_configuration = Configure::new(drive_plan, u32::MAX);
         Setup {
             control: ControlStep::new(
                 plan,
@@ -129,7 +133,7 @@ pub(super) struct Run {
     enable_deadline: Duration,
     boot_time: Option<Duration>,
     /// The next transfer of the drive's configuration while it is configured again.
-    reconfiguring: Option<usize>,
+    reconfiguring: bool,
 }
 
 impl Run {
@@ -145,7 +149,7 @@ impl Run {
             compute_deadline: None,
             enable_deadline: t + Duration::from_millis(s.enable_timeout_ms.into()),
             boot_time: None,
-            reconfiguring: None,
+            reconfiguring: false,
             s,
         }
     }
@@ -206,7 +210,7 @@ impl Run {
             Message::Heartbeat(hb)
                 if hb.state == NmtState::PreOperational
                     && enabling
-                    && !(hb.node == ids.drive && self.reconfiguring.is_some()) =>
+                    && !(hb.node == ids.drive && self.reconfiguring) =>
             {
                 Some(hb.node)
             }
@@ -249,7 +253,9 @@ impl Run {
             self.s.control.restart_enabling();
             shared.sdo.cancel(node);
             self.enable_deadline = t + Duration::from_millis(self.s.enable_timeout_ms.into());
-            self.reconfigure(t, 0, shared, out);
+            if let Some(cause) = self.reconfigure(t, shared, out) {
+                self.stop_for(cause, "safe stop", out);
+            }
         }
         let compute_now = self.compute_deadline.is_some() && self.s.control.both_fresh();
         if compute_now {
@@ -295,64 +301,75 @@ impl Run {
                 let done = shared
                     .sdo
                     .on_response(t, node, &response, &mut out.frames)?;
-                return self.reconfigured(t, done.outcome.map(|_| ()), shared, out);
+                return self.reconfigured(t, &done, shared, out);
             }
             _ => return None,
         };
         self.s.control.measure(m)
     }
 
-    /// Submit transfer `index` of the drive's configuration; the drive's NMT start after the
-    /// last.
+    /// Configure the rebooted drive again from its first setting; its NMT start once done.
     fn reconfigure<F: embedded_can::Frame + Clone>(
         &mut self,
         t: Duration,
-        index: usize,
         shared: &mut Shared<F>,
         out: &mut Out<F>,
-    ) {
+    ) -> Option<StopCause> {
+        self.reconfiguring = true;
+        let ended = self
+            .s
+            .drive_configuration
+            .start(t, &mut shared.sdo, &mut out.frames);
+        self.configured(t, ended, out)
+    }
+
+    /// A transfer finished while the drive is being configured again.
+    fn reconfigured<F: embedded_can::Frame + Clone>(
+        &mut self,
+        t: Duration,
+        done: &Done,
+        shared: &mut Shared<F>,
+        out: &mut Out<F>,
+    ) -> Option<StopCause> {
+        if !self.reconfiguring {
+            return None;
+        }
+        let ended = self
+            .s
+            .drive_configuration
+            .on_done(t, done, &mut shared.sdo, &mut out.frames);
+        self.configured(t, ended, out)
+    }
+
+    /// The end of the drive's configuration, if it ended: start and enable it, or stop.
+    fn configured<F: embedded_can::Frame + Clone>(
+        &mut self,
+        t: Duration,
+        ended: Option<Result<Tally, ConfigureError>>,
+        out: &mut Out<F>,
+    ) -> Option<StopCause> {
         let drive = self.s.ids.drive;
-        match self.s.drive_configuration.get(index) {
-            Some(&transfer) => {
-                self.reconfiguring = Some(index);
-                shared
-                    .sdo
-                    .submit(t, index as u32, transfer, &mut out.frames);
-            }
-            None => {
-                self.reconfiguring = None;
+        match ended? {
+            Ok(_) => {
+                self.reconfiguring = false;
                 out.send(start(drive));
                 self.enable_deadline = t + Duration::from_millis(self.s.enable_timeout_ms.into());
                 out.log(
                     Level::INFO,
                     format!("node {}: drive configured again: enabling", drive.get()),
                 );
-            }
-        }
-    }
-
-    /// A transfer of the drive's configuration finished.
-    fn reconfigured<F: embedded_can::Frame + Clone>(
-        &mut self,
-        t: Duration,
-        outcome: Result<(), super::SdoError>,
-        shared: &mut Shared<F>,
-        out: &mut Out<F>,
-    ) -> Option<StopCause> {
-        let index = self.reconfiguring?;
-        match outcome {
-            Ok(()) => {
-                self.reconfigure(t, index + 1, shared, out);
                 None
             }
             Err(error) => {
-                self.reconfiguring = None;
-                let drive = self.s.ids.drive.get();
+                self.reconfiguring = false;
                 out.log(
                     Level::WARN,
-                    format!("node {drive}: the rebooted drive could not be configured: {error}"),
+                    format!(
+                        "node {}: the rebooted drive could not be configured: {error}",
+                        drive.get()
+                    ),
                 );
-                Some(StopCause::NodeRebooted { node: drive })
+                Some(StopCause::NodeRebooted { node: drive.get() })
             }
         }
     }
@@ -370,7 +387,7 @@ impl Run {
         let mut done = Vec::new();
         shared.sdo.poll(t, &mut out.frames, &mut done);
         for d in done {
-            if let Some(cause) = self.reconfigured(t, d.outcome.map(|_| ()), shared, out) {
+            if let Some(cause) = self.reconfigured(t, &d, shared, out) {
                 self.stop_for(cause, "safe stop", out);
             }
         }

@@ -13,7 +13,6 @@ use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::od::{self, ObjectAddr};
 use protocol::sdo::{AbortCode, SdoData, SdoRequest, SdoResponse};
 
-use super::boot::Expected;
 use super::{Action, Master, MasterError, Report, RunOptions};
 use crate::control::supervisor::StopCause;
 use crate::telemetry::{Phase, Row};
@@ -39,6 +38,8 @@ struct Bench {
     rows: Vec<Row>,
     end: Option<Result<Report, MasterError>>,
     end_at: Option<Duration>,
+    /// What the nodes were given over SDO.
+    written: std::collections::BTreeMap<(u8, ObjectAddr), SdoData>,
 }
 
 impl Bench {
@@ -56,6 +57,7 @@ impl Bench {
             rows: Vec::new(),
             end: None,
             end_at: None,
+            written: std::collections::BTreeMap::new(),
         }
     }
 
@@ -106,7 +108,9 @@ impl Bench {
         self.run_to(t);
     }
 
+    /// Node `node` boots: whatever it was given is gone.
     fn boot_up(&mut self, node: u8) {
+        self.written.retain(|(n, _), _| *n != node);
         self.rx(HeartbeatRepr {
             node: id(node),
             state: NmtState::BootUp,
@@ -137,14 +141,22 @@ impl Bench {
         *self.sdo_requests().last().expect("an SDO request")
     }
 
-    /// Answer the last SDO request as a server that accepts everything (reads give `read`).
+    /// Answer the last SDO request as a server that accepts everything: a read gives what was
+    /// written to the object, or `read` for an object never written.
     fn answer(&mut self, read: u32) {
         let (node, request) = self.last_request();
         let response = match request {
-            SdoRequest::Download { addr, .. } => SdoResponse::DownloadAck { addr },
+            SdoRequest::Download { addr, data } => {
+                self.written.insert((node, addr), data);
+                SdoResponse::DownloadAck { addr }
+            }
             SdoRequest::Upload { addr } => SdoResponse::Upload {
                 addr,
-                data: SdoData::u32(read),
+                data: self
+                    .written
+                    .get(&(node, addr))
+                    .copied()
+                    .unwrap_or(SdoData::u32(read)),
             },
             other => panic!("unexpected request {other:?}"),
         };
@@ -304,25 +316,63 @@ fn a_silent_node_is_reset_every_two_heartbeat_periods_then_no_boot() {
 fn configuration_follows_the_boot_steps_and_starts_every_node() {
     let mut b = Bench::new(|_, _| {});
     b.boot();
-    let writes: Vec<(u8, u16, u8)> = b
-        .sdo_requests()
-        .iter()
-        .map(|(n, r)| (*n, r.addr().index.0, r.addr().sub))
+    let requests = b.sdo_requests();
+    // Node after node: the cart encoder, the pendulum encoder, the drive last.
+    let mut order: Vec<u8> = requests.iter().map(|(n, _)| *n).collect();
+    order.dedup();
+    assert_eq!(order, [CART, PENDULUM, DRIVE]);
+    // Every write is read back after it.
+    for (i, (node, r)) in requests.iter().enumerate() {
+        if let SdoRequest::Download { addr, .. } = r {
+            assert!(
+                requests[i + 1..]
+                    .iter()
+                    .any(|(n, later)| n == node && *later == SdoRequest::Upload { addr: *addr })
+                    || addr.index == od::PRESET_VALUE,
+                "node {node}: {addr:?} written and never read back"
+            );
+        }
+    }
+    let writes = |node: u8| -> Vec<(u16, u8)> {
+        requests
+            .iter()
+            .filter(|(n, r)| *n == node && matches!(r, SdoRequest::Download { .. }))
+            .map(|(_, r)| (r.addr().index.0, r.addr().sub))
+            .collect()
+    };
+    // The drive's RPDO1 in CiA 301's order: invalid, count 0, entries, count, type, deadline,
+    // valid.
+    let rpdo1: Vec<(u16, u8)> = writes(DRIVE)
+        .into_iter()
+        .filter(|(i, _)| *i == 0x1400 || *i == 0x1600)
         .collect();
     assert_eq!(
-        writes,
+        rpdo1,
         [
-            (CART, 0x1017, 0),
-            (CART, 0x6003, 0),
-            (PENDULUM, 0x1017, 0),
-            (PENDULUM, 0x6003, 0),
-            (DRIVE, 0x1017, 0),
-            (DRIVE, 0x6060, 0),
-            (DRIVE, 0x1400, 5),
-            (DRIVE, 0x60FF, 0),
-            (DRIVE, 0x1016, 1),
+            (0x1400, 1),
+            (0x1600, 0),
+            (0x1600, 1),
+            (0x1600, 2),
+            (0x1600, 0),
+            (0x1400, 2),
+            (0x1400, 5),
+            (0x1400, 1)
         ]
     );
+    // The encoders' preset, and the drive's consumer heartbeat last of all its writes.
+    assert_eq!(writes(CART).last(), Some(&(0x6003, 0)));
+    assert_eq!(writes(DRIVE).last(), Some(&(0x1016, 1)));
+    let consumer = requests
+        .iter()
+        .rev()
+        .find_map(|(n, r)| match r {
+            SdoRequest::Download { addr, data } if *n == DRIVE && addr.index.0 == 0x1016 => {
+                Some(*data)
+            }
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(consumer, SdoData::u32((127 << 16) | 350));
     // Our heartbeat goes out before the first SDO request.
     assert!(matches!(b.sent[0].1, Message::Heartbeat(h) if h.node.get() == 127));
     let starts: Vec<_> = b.nmt().iter().map(|(_, c, n)| (*c, *n)).collect();
@@ -334,10 +384,6 @@ fn configuration_follows_the_boot_steps_and_starts_every_node() {
             (NmtCommand::Start, DRIVE)
         ]
     );
-    let SdoRequest::Download { data, .. } = b.sdo_requests()[8].1 else {
-        panic!("a download")
-    };
-    assert_eq!(data, SdoData::u32((127 << 16) | 350));
 }
 
 #[test]
@@ -350,7 +396,8 @@ fn an_sdo_abort_fails_the_boot_naming_node_step_and_object() {
     b.abort(AbortCode::OBJECT_DOES_NOT_EXIST);
     assert_eq!(
         b.error(),
-        "node 2: configure: SDO download of 0x6003:00 aborted: 0x06020000 (object does not exist)"
+        "node 2: configure: writing 0x80 to 0x1005:00 (SYNC COB-ID) was refused: abort 0x06020000 \
+         (object does not exist)"
     );
     assert!(b.nmt().is_empty());
 }
@@ -374,7 +421,7 @@ fn an_unanswered_sdo_is_tried_three_times_then_fails_the_boot() {
     b.run_to(ms(600));
     assert_eq!(
         b.error(),
-        "node 2: configure: SDO download of 0x1017:00: no answer within 200 ms (3 tries)"
+        "node 2: configure: SDO upload of 0x1005:00: no answer within 200 ms (3 tries)"
     );
 }
 
@@ -387,8 +434,10 @@ fn a_retried_sdo_that_is_answered_goes_on() {
     b.run_to(ms(450));
     b.answer(0);
     assert!(b.end.is_none());
+    // Three tries of the first read, then the write its answer called for.
     assert_eq!(b.sdo_requests().len(), 4);
-    assert_eq!(b.last_request().1.addr(), od::PRESET_VALUE.sub(0));
+    assert_eq!(b.last_request().1.addr(), od::COB_ID_SYNC.sub(0));
+    assert!(matches!(b.last_request().1, SdoRequest::Download { .. }));
     // Our heartbeat kept going while waiting.
     let heartbeats = b
         .sent
@@ -400,12 +449,9 @@ fn a_retried_sdo_that_is_answered_goes_on() {
 
 #[test]
 fn the_identity_is_checked_only_when_expected() {
-    let mut b = Bench::new(|_, o| {
-        o.expect.cart_encoder = Expected {
-            device_type: Some(0x0001_0196),
-            vendor_id: Some(0x0E7D),
-            product_code: None,
-        };
+    let mut b = Bench::new(|c, _| {
+        c.devices.cart_encoder.device_type = Some(0x0001_0196);
+        c.devices.cart_encoder.vendor_id = Some(0x0E7D);
     });
     for n in [DRIVE, CART, PENDULUM] {
         b.boot_up(n);
@@ -438,11 +484,12 @@ fn the_identity_is_checked_only_when_expected() {
 
 #[test]
 fn a_wrong_device_type_fails_its_step() {
-    let mut b = Bench::new(|_, o| o.expect.drive.device_type = Some(0x0002_0192));
+    let mut b = Bench::new(|c, _| c.devices.drive.device_type = Some(0x0002_0192));
     for n in [DRIVE, CART, PENDULUM] {
         b.boot_up(n);
     }
-    for _ in 0..4 {
+    // The encoders' configuration first, then the drive's check.
+    while b.last_request().0 != DRIVE {
         b.answer(0);
     }
     assert_eq!(b.last_request().0, DRIVE);
@@ -498,26 +545,34 @@ fn a_node_that_reboots_during_the_boot_is_configured_again_from_its_first_step()
     for n in [DRIVE, CART, PENDULUM] {
         b.boot_up(n);
     }
-    for _ in 0..3 {
+    while b.last_request().0 != PENDULUM {
         b.answer(0);
     }
-    assert_eq!(b.last_request().0, PENDULUM);
+    let cart_before = b.sdo_requests().iter().filter(|(n, _)| *n == CART).count();
     b.boot_up(CART);
+    // From its first setting again: the SYNC COB-ID read.
     assert_eq!(
         b.last_request(),
         (
             CART,
-            SdoRequest::Download {
-                addr: od::PRODUCER_HEARTBEAT_TIME.sub(0),
-                data: SdoData::u16(100)
+            SdoRequest::Upload {
+                addr: od::COB_ID_SYNC.sub(0)
             }
         )
     );
     while !b.master.is_running() {
         b.answer(0);
     }
-    // Four sent before the reboot (the pendulum's preset was outstanding), then all nine.
-    assert_eq!(b.sdo_requests().len(), 4 + 9);
+    let cart_after = b.sdo_requests().iter().filter(|(n, _)| *n == CART).count();
+    assert_eq!(
+        cart_after,
+        2 * cart_before,
+        "the cart's conversation twice, in full"
+    );
+    assert_eq!(
+        b.written.get(&(CART, od::COB_ID_SYNC.sub(0))),
+        Some(&SdoData::u32(0x80))
+    );
 }
 
 #[test]
@@ -785,9 +840,8 @@ fn a_rebooted_drive_is_configured_and_enabled_again_with_re_enable() {
         b.last_request(),
         (
             DRIVE,
-            SdoRequest::Download {
-                addr: od::PRODUCER_HEARTBEAT_TIME.sub(0),
-                data: SdoData::u16(100)
+            SdoRequest::Upload {
+                addr: od::COB_ID_SYNC.sub(0)
             }
         )
     );
@@ -797,10 +851,17 @@ fn a_rebooted_drive_is_configured_and_enabled_again_with_re_enable() {
     let starts = b.nmt().len();
     // Pre-operational while it is configured: not started before its configuration is done.
     b.heartbeat(DRIVE, NmtState::PreOperational);
-    for _ in 0..5 {
+    let mut answers = 0;
+    while b.nmt().len() == starts {
         b.answer(0);
+        answers += 1;
+        assert!(answers < 500, "the drive's configuration does not end");
     }
-    assert_eq!(b.sdo_requests().len(), requests + 5);
+    assert_eq!(b.sdo_requests().len(), requests + answers);
+    assert_eq!(
+        b.last_request().1.addr(),
+        od::CONSUMER_HEARTBEAT_TIME.sub(1)
+    );
     assert_eq!(
         b.nmt()[starts..]
             .iter()

@@ -29,6 +29,8 @@ pub struct Config {
     /// Node IDs, COB-IDs, PDO mappings and wire scaling. Its SYNC period and heartbeat times
     /// follow `[timing]`, which is where to set them.
     pub catalogue: protocol::catalogue::Catalogue,
+    /// What each node is expected to be, and its device description.
+    pub devices: DevicesConfig,
     pub timing: TimingConfig,
     pub plant: PlantConfig,
     pub truth: TruthConfig,
@@ -43,6 +45,7 @@ impl Default for Config {
         let mut config = Config {
             bus: BusConfig::default(),
             catalogue: protocol::catalogue::Catalogue::default(),
+            devices: DevicesConfig::default(),
             timing: TimingConfig::default(),
             plant: PlantConfig::default(),
             truth: TruthConfig::default(),
@@ -576,6 +579,60 @@ pub struct BusOff {
     pub duration_s: f64,
 }
 
+/// What the master expects of each node before it configures it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DevicesConfig {
+    pub drive: DeviceConfig,
+    pub cart_encoder: DeviceConfig,
+    pub pendulum_encoder: DeviceConfig,
+}
+
+/// One node: its device description and the identity it must report (each optional).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeviceConfig {
+    /// The node's device description (CiA 306 EDS or DCF); a relative path is taken from the
+    /// configuration file's directory. Checked against the catalogue before the bus is
+    /// touched; it also tells how many PDOs the node has.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub eds: Option<std::path::PathBuf>,
+    /// Device type (0x1000), all 32 bits: checked at boot when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_type: Option<u32>,
+    /// Vendor id (0x1018:01): checked at boot when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vendor_id: Option<u32>,
+    /// Product code (0x1018:02): checked at boot when set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub product_code: Option<u32>,
+}
+
+impl DevicesConfig {
+    /// The three nodes with their names in the configuration.
+    pub fn all(&self) -> [(&'static str, &DeviceConfig); 3] {
+        [
+            ("drive", &self.drive),
+            ("cart_encoder", &self.cart_encoder),
+            ("pendulum_encoder", &self.pendulum_encoder),
+        ]
+    }
+
+    fn resolve_relative_to(&mut self, dir: &std::path::Path) {
+        for device in [
+            &mut self.drive,
+            &mut self.cart_encoder,
+            &mut self.pendulum_encoder,
+        ] {
+            if let Some(path) = device.eds.as_mut() {
+                if path.is_relative() {
+                    *path = dir.join(&*path);
+                }
+            }
+        }
+    }
+}
+
 /// The simulated scenario (initial state, references, disturbances).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -667,8 +724,12 @@ impl Config {
                 let text = std::fs::read_to_string(p).map_err(|e| {
                     ConfigError(format!("--config {}: cannot read: {e}", p.display()))
                 })?;
-                Config::from_toml_str(&text)
-                    .map_err(|e| ConfigError(format!("--config {}: {e}", p.display())))
+                let mut config = Config::from_toml_str(&text)
+                    .map_err(|e| ConfigError(format!("--config {}: {e}", p.display())))?;
+                if let Some(dir) = p.parent() {
+                    config.devices.resolve_relative_to(dir);
+                }
+                Ok(config)
             }
         }
     }
