@@ -139,6 +139,8 @@ pub struct Scanner {
     config: ScanConfig,
     /// Node IDs still to ask in this sweep, and when the next request may go.
     sweep: Vec<NodeId>,
+    /// Every node ID a sweep asks.
+    asked: Vec<NodeId>,
     sweeps_done: u32,
     next_send: Duration,
     /// When the current sweep's last request went out.
@@ -156,11 +158,18 @@ impl Scanner {
         Scanner {
             config,
             sweep: all_nodes(),
+            asked: all_nodes(),
             sweeps_done: 0,
             next_send: now,
             sweep_ended: None,
             found: BTreeMap::new(),
         }
+    }
+
+    /// Ask only `nodes` (a scan of the configured nodes rather than of every node ID).
+    pub fn restrict(&mut self, nodes: &[u8]) {
+        self.sweep.retain(|n| nodes.contains(&n.get()));
+        self.asked.retain(|n| nodes.contains(&n.get()));
     }
 
     /// The nodes found so far, by node ID.
@@ -204,8 +213,10 @@ impl Scanner {
         if self.sweep.is_empty() {
             if let Some(ended) = self.sweep_ended {
                 if self.sweeps_done < self.config.sweeps && now >= ended + self.config.timeout {
-                    self.sweep = all_nodes()
-                        .into_iter()
+                    self.sweep = self
+                        .asked
+                        .iter()
+                        .copied()
                         .filter(|n| !self.found.contains_key(&n.get()))
                         .collect();
                     self.sweep_ended = None;

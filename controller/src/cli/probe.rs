@@ -1,23 +1,28 @@
-//! `controller probe`: find the CANopen nodes on a bus and compare them with the configuration.
+//! `controller probe`: find the CANopen nodes on a bus, say what they are, and compare the
+//! configured ones with the configuration.
 //!
-//! Reads only: device type (0x1000), identity (0x1018), supported drive modes (0x6502) and the
-//! PDO mappings, by expedited SDO upload with a short timeout. It never starts a node and never
-//! enables a drive.
+//! Reads only: one paced sweep of device-type requests finds the nodes (every node ID with
+//! `--all`), then identity, name and versions, heartbeat time and every PDO's parameters are
+//! read from all of them in parallel ([`crate::scan`]). `--plan` adds the commissioning plan
+//! of each configured node and, read against what the node holds now, the writes `controller
+//! run` would make. It never writes, never starts a node and never enables a drive.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use bus::{Bus, Frame};
-use protocol::NodeId;
-use protocol::catalogue::{Catalogue, Message, PdoSettings};
-use protocol::od::{self, Index, ObjectAddr};
-use protocol::pdo::MappingEntry;
+use protocol::catalogue::Message;
+use protocol::od::{self, Index, ObjectAddr, pdo_communication};
+use protocol::pdo::PdoCobIdEntry;
 use protocol::sdo::SdoData;
 use tokio::time::{Instant, sleep_until};
 
 use super::{Failure, load_config};
+use crate::commission::{self, Commissioning, NodePlan, Reply, Setting};
+use crate::master::boot;
 use crate::master::sdo::{SdoClient, SdoError, Transfer};
+use crate::scan::{NodeReport, Read, ScanConfig, Scanner};
 
 /// Arguments of `controller probe`.
 #[derive(Debug, Clone, clap::Args)]
@@ -31,17 +36,12 @@ pub struct Args {
     /// Scan every node ID 1..=127, not just the configured ones.
     #[arg(long)]
     pub all: bool,
+    /// Print each configured node's commissioning plan and the writes it would take now.
+    #[arg(long)]
+    pub plan: bool,
     /// SDO timeout per request, in ms.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 100)]
     pub timeout_ms: u64,
-}
-
-/// What one node told us.
-#[derive(Debug, Default)]
-struct Found {
-    device_type: u32,
-    identity: [Option<u32>; 4],
-    drive_modes: Option<u32>,
 }
 
 /// Run `controller probe`.
@@ -54,29 +54,68 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     if let Some(iface) = &args.iface {
         config.bus.control = iface.clone();
     }
+    let facts = super::run::device_facts(&config)?;
+    let plan = crate::plan::plan(&config).map_err(Failure::usage)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .map_err(Failure::runtime)?;
     runtime.block_on(async move {
-        #[cfg(target_os = "linux")]
-        let mut bus =
-            bus::socketcan::SocketCanBus::open(&config.bus.control, false).map_err(|e| {
-                Failure::runtime(anyhow::anyhow!("--iface {}: {e}", config.bus.control))
-            })?;
-        #[cfg(not(target_os = "linux"))]
-        let mut bus: bus::sim::SimPort = return Err(Failure::usage(anyhow::anyhow!(
-            "probe needs SocketCAN (Linux)"
-        )));
-        let mismatches = probe(
-            &mut bus,
-            &config,
-            args.all,
-            Duration::from_millis(args.timeout_ms),
-        )
-        .await?;
+        let mut bus = super::run::open(&config.bus.control)?;
+        let timeout = Duration::from_millis(args.timeout_ms);
+        let started = Instant::now();
+        let nodes = scan(&mut bus, &config, args.all, timeout).await?;
+        let elapsed = started.elapsed();
+        let mut mismatches = Vec::new();
+        for (id, report) in &nodes {
+            print_node(*id, report);
+        }
+        println!(
+            "probe: {} node(s) found in {:.3} s",
+            nodes.len(),
+            elapsed.as_secs_f64()
+        );
+        let cat = &config.catalogue;
+        let configured = [
+            (cat.nodes.drive, "drive (CiA 402)", 402u32),
+            (cat.nodes.cart_encoder, "cart encoder (CiA 406)", 406),
+            (
+                cat.nodes.pendulum_encoder,
+                "pendulum encoder (CiA 406)",
+                406,
+            ),
+        ];
+        for (node, what, profile) in configured {
+            match nodes.iter().find(|(n, _)| *n == node.get()) {
+                None => mismatches.push(format!(
+                    "node {}: configured as {what} but did not answer",
+                    node.get()
+                )),
+                Some((_, r)) => match r.u32(od::DEVICE_TYPE.sub(0)) {
+                    Some(t) if t & 0xFFFF == profile => {}
+                    Some(t) => mismatches.push(format!(
+                        "node {}: configured as {what} but reports profile CiA {}",
+                        node.get(),
+                        t & 0xFFFF
+                    )),
+                    None => mismatches.push(format!(
+                        "node {}: configured as {what} but its device type is unreadable",
+                        node.get()
+                    )),
+                },
+            }
+        }
+        if args.plan {
+            for node_plan in boot::plans(&config, &plan, &facts) {
+                if !nodes.iter().any(|(n, _)| *n == node_plan.node.get()) {
+                    continue;
+                }
+                let writes = preview(&mut bus, &config, &node_plan, timeout).await?;
+                print_plan(&node_plan, &writes);
+            }
+        }
         if mismatches.is_empty() {
-            println!("probe: every configured node matches the configuration");
+            println!("probe: every configured node answers with the expected profile");
             Ok(ExitCode::SUCCESS)
         } else {
             println!("probe: {} mismatch(es):", mismatches.len());
@@ -88,130 +127,229 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     })
 }
 
-/// Probe the bus; returns the list of mismatches with the configuration.
+/// Scan the bus: every node found, with what was read from it.
 ///
 /// # Errors
 /// A bus failure.
-pub async fn probe<B: Bus>(
+pub async fn scan<B: Bus>(
     bus: &mut B,
     config: &rig::Config,
     all: bool,
     timeout: Duration,
-) -> Result<Vec<String>, Failure> {
-    let cat = &config.catalogue;
-    let n = &cat.nodes;
-    let expected: [(NodeId, &str, u16); 3] = [
-        (n.drive, "drive (CiA 402)", 402),
-        (n.cart_encoder, "cart encoder (CiA 406)", 406),
-        (n.pendulum_encoder, "pendulum encoder (CiA 406)", 406),
-    ];
-    let ids: Vec<NodeId> = if all {
-        (1..=127)
-            .filter_map(NodeId::new)
-            .filter(|id| *id != n.master)
-            .collect()
-    } else {
-        expected.iter().map(|e| e.0).collect()
+) -> Result<Vec<(u8, NodeReport)>, Failure> {
+    let n = &config.catalogue.nodes;
+    let only: Option<Vec<u8>> = (!all).then(|| {
+        vec![
+            n.drive.get(),
+            n.cart_encoder.get(),
+            n.pendulum_encoder.get(),
+        ]
+    });
+    let scan_config = ScanConfig {
+        timeout,
+        ..ScanConfig::default()
     };
-    let mut mismatches = Vec::new();
-    for id in ids {
-        let mut sdo = Sdo {
-            bus: &mut *bus,
-            catalogue: cat,
-            timeout,
-        };
-        let found = match read_node(&mut sdo, id).await {
-            Ok(f) => Some(f),
-            Err(ProbeError::Sdo(SdoError::Timeout { .. })) => None,
-            Err(ProbeError::Bus(source)) => {
-                return Err(Failure::runtime(anyhow::anyhow!(
-                    "{}: {source}",
-                    bus.name()
-                )));
-            }
-            Err(e) => {
-                println!("node {:3}: {e}", id.get());
-                None
-            }
-        };
-        let want = expected.iter().find(|e| e.0 == id);
-        match (&found, want) {
-            (None, Some((_, what, _))) => mismatches.push(format!(
-                "node {}: configured as {what} but did not answer",
-                id.get()
-            )),
-            (None, None) => {}
-            (Some(f), _) => {
-                let profile = (f.device_type & 0xFFFF) as u16;
-                println!(
-                    "node {:3}: device type 0x{:08X} (CiA {profile}), vendor {}, product {}, revision {}, serial {}{}",
-                    id.get(),
-                    f.device_type,
-                    hex(f.identity[0]),
-                    hex(f.identity[1]),
-                    hex(f.identity[2]),
-                    hex(f.identity[3]),
-                    f.drive_modes
-                        .map(|m| format!(", drive modes 0x{m:08X} [{}]", modes(m)))
-                        .unwrap_or_default()
-                );
-                if let Some((_, what, want_profile)) = want {
-                    if profile != *want_profile {
-                        mismatches.push(format!(
-                            "node {}: configured as {what} but reports profile CiA {profile}",
-                            id.get()
-                        ));
-                    }
-                    let mut sdo = Sdo {
-                        bus: &mut *bus,
-                        catalogue: cat,
-                        timeout,
-                    };
-                    let pdos: Vec<(&str, Index, &PdoSettings)> = if *want_profile == 402 {
-                        vec![
-                            ("TPDO1", od::TPDO1_MAPPING, &cat.drive_tpdo1),
-                            ("TPDO2", od::TPDO2_MAPPING, &cat.drive_tpdo2),
-                            ("RPDO1", od::RPDO1_MAPPING, &cat.drive_rpdo1),
-                        ]
-                    } else if id == n.cart_encoder {
-                        vec![("TPDO1", od::TPDO1_MAPPING, &cat.cart_encoder_tpdo1)]
-                    } else {
-                        vec![("TPDO1", od::TPDO1_MAPPING, &cat.pendulum_encoder_tpdo1)]
-                    };
-                    for (name, index, settings) in pdos {
-                        match read_mapping(&mut sdo, id, index).await {
-                            Ok(have) => {
-                                let want: Vec<u32> =
-                                    settings.mapping.entries().iter().map(|e| e.0).collect();
-                                let shown = |v: &[u32]| {
-                                    v.iter()
-                                        .map(|e| format!("{e:08X}"))
-                                        .collect::<Vec<_>>()
-                                        .join(" ")
-                                };
-                                println!(
-                                    "          {name} mapping {} (expected {})",
-                                    shown(&have),
-                                    shown(&want)
-                                );
-                                if have != want {
-                                    mismatches.push(format!(
-                                        "node {}: {name} mapping is [{}], the configuration expects [{}]",
-                                        id.get(),
-                                        shown(&have),
-                                        shown(&want)
-                                    ));
-                                }
-                            }
-                            Err(e) => mismatches
-                                .push(format!("node {}: {name} mapping unreadable: {e}", id.get())),
-                        }
-                    }
+    let started = Instant::now();
+    let since = || Instant::now().saturating_duration_since(started);
+    let mut scanner = Scanner::new(scan_config, Duration::ZERO);
+    if let Some(only) = &only {
+        scanner.restrict(only);
+    }
+    let bus_error = |e: bus::Error| Failure::runtime(anyhow::anyhow!("{e}"));
+    loop {
+        let frames: Vec<Frame> = scanner.poll(since());
+        for frame in &frames {
+            bus.send(frame).await.map_err(bus_error)?;
+        }
+        if scanner.is_done() {
+            break;
+        }
+        let deadline = started + scanner.next_deadline().unwrap_or(since());
+        tokio::select! {
+            r = bus.recv() => {
+                let r = r.map_err(bus_error)?;
+                for frame in scanner.handle::<Frame>(since(), &r.frame) {
+                    bus.send(&frame).await.map_err(bus_error)?;
                 }
+            }
+            () = sleep_until(deadline) => {}
+        }
+    }
+    Ok(scanner
+        .found()
+        .filter(|(id, _)| *id != n.master.get())
+        .map(|(id, r)| (id, r.clone()))
+        .collect())
+}
+
+fn print_node(id: u8, r: &NodeReport) {
+    let device_type = r.u32(od::DEVICE_TYPE.sub(0));
+    let text = |addr: ObjectAddr| r.text(addr).unwrap_or_else(|| "—".into());
+    println!(
+        "node {id:3}: {} — device type {} (CiA {}), vendor {}, product {}, revision {}, serial {}",
+        text(ObjectAddr::new(0x1008, 0)),
+        hex(device_type),
+        device_type.map_or("?".into(), |t| (t & 0xFFFF).to_string()),
+        hex(r.u32(od::IDENTITY_VENDOR_ID)),
+        hex(r.u32(od::IDENTITY_PRODUCT_CODE)),
+        hex(r.u32(od::IDENTITY_REVISION)),
+        hex(r.u32(od::IDENTITY_SERIAL)),
+    );
+    println!(
+        "          hardware {}, software {}, heartbeat {} ms",
+        text(ObjectAddr::new(0x1009, 0)),
+        text(ObjectAddr::new(0x100A, 0)),
+        r.u32(od::PRODUCER_HEARTBEAT_TIME.sub(0))
+            .map_or("—".into(), |v| v.to_string())
+    );
+    for (name, comm, map) in (1..=4u16)
+        .filter_map(|n| {
+            Some((
+                format!("RPDO{n}"),
+                Index::rpdo_communication(n)?,
+                Index::rpdo_mapping(n)?,
+            ))
+        })
+        .chain((1..=4u16).filter_map(|n| {
+            Some((
+                format!("TPDO{n}"),
+                Index::tpdo_communication(n)?,
+                Index::tpdo_mapping(n)?,
+            ))
+        }))
+    {
+        let Some(cob) = r.u32(comm.sub(pdo_communication::COB_ID)) else {
+            continue;
+        };
+        let entry = PdoCobIdEntry(cob);
+        let count = r.u32(map.sub(0)).unwrap_or(0);
+        let entries: Vec<String> = (1..=count.min(8) as u8)
+            .map(|s| r.u32(map.sub(s)).map_or("?".into(), |e| format!("{e:08X}")))
+            .collect();
+        println!(
+            "          {name}: 0x{:03X}{} type {} timer {} ms [{}]",
+            cob & 0x7FF,
+            if entry.is_valid() { "" } else { " (disabled)" },
+            r.u32(comm.sub(pdo_communication::TRANSMISSION_TYPE))
+                .map_or("?".into(), |v| v.to_string()),
+            r.u32(comm.sub(pdo_communication::EVENT_TIMER))
+                .map_or("—".into(), |v| v.to_string()),
+            entries.join(" ")
+        );
+    }
+    for (addr, read) in &r.reads {
+        if let Read::Failed(why) = read {
+            println!("          0x{:04X}:{:02X}: {why}", addr.index.0, addr.sub);
+        }
+    }
+}
+
+/// What commissioning `plan` would write into its node now: its conversation with the node's
+/// reads answered by the node and its writes kept here (a read of a written object gives
+/// the written value), so nothing reaches the node but uploads.
+async fn preview<B: Bus>(
+    bus: &mut B,
+    config: &rig::Config,
+    plan: &NodePlan,
+    timeout: Duration,
+) -> Result<Result<Vec<(ObjectAddr, SdoData)>, commission::CommissionError>, Failure> {
+    let mut conversation = Commissioning::new(plan);
+    let mut written: Vec<(ObjectAddr, SdoData)> = Vec::new();
+    let mut reply = None;
+    let mut sdo = Sdo {
+        bus,
+        catalogue: &config.catalogue,
+        timeout,
+    };
+    loop {
+        match conversation.next(reply.take()) {
+            commission::Next::Transfer(commission::Transfer::Download(addr, data)) => {
+                written.retain(|(a, _)| *a != addr);
+                written.push((addr, data));
+                reply = Some(Reply::Written);
+            }
+            commission::Next::Transfer(commission::Transfer::Upload(addr)) => {
+                if let Some((_, data)) = written.iter().find(|(a, _)| *a == addr) {
+                    reply = Some(Reply::Data(*data));
+                    continue;
+                }
+                reply = Some(match sdo.transfer(Transfer::read(plan.node, addr)).await {
+                    Ok(data) => Reply::Data(data.unwrap_or(SdoData::u32(0))),
+                    Err(ProbeError::Sdo(SdoError::Abort { code, .. })) => {
+                        Reply::Abort(protocol::sdo::AbortCode(code))
+                    }
+                    Err(ProbeError::Sdo(e)) => {
+                        return Err(Failure::runtime(anyhow::anyhow!(
+                            "node {}: {e}",
+                            plan.node.get()
+                        )));
+                    }
+                    Err(ProbeError::Bus(e)) => {
+                        return Err(Failure::runtime(anyhow::anyhow!("{e}")));
+                    }
+                });
+            }
+            commission::Next::Done(_) => return Ok(Ok(written)),
+            commission::Next::Failed(e) => return Ok(Err(e)),
+        }
+    }
+}
+
+fn print_plan(
+    plan: &NodePlan,
+    writes: &Result<Vec<(ObjectAddr, SdoData)>, commission::CommissionError>,
+) {
+    println!("plan of node {}:", plan.node.get());
+    for setting in &plan.settings {
+        match setting {
+            Setting::Value { addr, value, name } | Setting::Command { addr, value, name } => {
+                println!(
+                    "  0x{:04X}:{:02X} {name} = {}",
+                    addr.index.0,
+                    addr.sub,
+                    show(*value)
+                );
+            }
+            Setting::Pdo(p) => println!(
+                "  {:?}PDO{}: COB-ID 0x{:03X}, type {}, timer {} ms, [{}]",
+                p.direction,
+                p.number,
+                p.cob_id.raw(),
+                p.transmission_type,
+                p.event_timer_ms,
+                p.entries
+                    .iter()
+                    .map(|e| format!("{:08X}", e.0))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            ),
+            Setting::Disable { direction, number } => {
+                println!("  {direction:?}PDO{number}: disabled")
             }
         }
     }
-    Ok(mismatches)
+    match writes {
+        Ok(w) if w.is_empty() => println!("  the node holds its plan: nothing to write"),
+        Ok(w) => {
+            println!("  {} write(s) to bring it there:", w.len());
+            for (addr, value) in w {
+                println!(
+                    "    0x{:04X}:{:02X} ← {}",
+                    addr.index.0,
+                    addr.sub,
+                    show(*value)
+                );
+            }
+        }
+        Err(e) => println!("  the plan cannot be applied: {e}"),
+    }
+}
+
+fn show(value: SdoData) -> String {
+    match value.to_u32() {
+        Ok(v) => format!("0x{v:X}"),
+        Err(_) => format!("{:02X?}", value.as_bytes()),
+    }
 }
 
 /// Why a probe transfer failed.
@@ -228,7 +366,7 @@ enum ProbeError {
 /// nothing, so nothing else concerns it).
 struct Sdo<'a, B: Bus> {
     bus: &'a mut B,
-    catalogue: &'a Catalogue,
+    catalogue: &'a protocol::catalogue::Catalogue,
     timeout: Duration,
 }
 
@@ -261,87 +399,8 @@ impl<B: Bus> Sdo<'_, B> {
             }
         }
     }
-
-    async fn upload(&mut self, node: NodeId, addr: ObjectAddr) -> Result<SdoData, ProbeError> {
-        let data = self.transfer(Transfer::read(node, addr)).await?;
-        // A read's outcome always carries the value.
-        Ok(data.unwrap_or(SdoData::u32(0)))
-    }
-}
-
-async fn read_node<B: Bus>(sdo: &mut Sdo<'_, B>, id: NodeId) -> Result<Found, ProbeError> {
-    let device_type = sdo
-        .upload(id, od::DEVICE_TYPE.sub(0))
-        .await?
-        .to_u32()
-        .unwrap_or(0);
-    let mut found = Found {
-        device_type,
-        ..Found::default()
-    };
-    for (i, slot) in found.identity.iter_mut().enumerate() {
-        *slot = sdo
-            .upload(id, od::IDENTITY.sub(i as u8 + 1))
-            .await
-            .ok()
-            .and_then(|d| d.to_u32().ok());
-    }
-    if device_type & 0xFFFF == 402 {
-        found.drive_modes = sdo
-            .upload(id, od::SUPPORTED_DRIVE_MODES.sub(0))
-            .await
-            .ok()
-            .and_then(|d| d.to_u32().ok());
-    }
-    Ok(found)
-}
-
-async fn read_mapping<B: Bus>(
-    sdo: &mut Sdo<'_, B>,
-    id: NodeId,
-    index: Index,
-) -> Result<Vec<u32>, ProbeError> {
-    let count = sdo
-        .upload(id, ObjectAddr { index, sub: 0 })
-        .await?
-        .to_u8()
-        .unwrap_or(0);
-    let mut entries = Vec::new();
-    for sub in 1..=count.min(8) {
-        let e = sdo
-            .upload(id, ObjectAddr { index, sub })
-            .await?
-            .to_u32()
-            .unwrap_or(0);
-        entries.push(MappingEntry(e).0);
-    }
-    Ok(entries)
 }
 
 fn hex(v: Option<u32>) -> String {
     v.map_or_else(|| "—".into(), |v| format!("0x{v:08X}"))
-}
-
-/// Names of the modes set in a 0x6502 bit field.
-fn modes(bits: u32) -> String {
-    let names = [
-        (0, "pp"),
-        (1, "vl"),
-        (2, "pv"),
-        (3, "tq"),
-        (5, "hm"),
-        (6, "ip"),
-        (7, "csp"),
-        (8, "csv"),
-        (9, "cst"),
-    ];
-    let mut v: Vec<String> = names
-        .iter()
-        .filter(|(b, _)| bits & (1 << b) != 0)
-        .map(|(_, n)| (*n).to_string())
-        .collect();
-    if bits & 0xFFFF_0000 != 0 {
-        v.push(format!("vendor 0x{:04X}", bits >> 16));
-    }
-    v.join(" ")
 }

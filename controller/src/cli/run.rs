@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use super::{Failure, load_config};
+use crate::master::DeviceFacts;
 use crate::node::{self, RunOptions};
 use crate::telemetry::{FileRecorder, Recorder};
 
@@ -47,6 +48,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         }
     }
     let plan = crate::plan::plan(&config).map_err(Failure::usage)?;
+    let devices = device_facts(&config)?;
     super::init_tracing();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -65,7 +67,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             }
             None => Recorder::None,
         };
-        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run, ..RunOptions::default() };
+        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run, devices };
         let outcome = node::run(bus, &config, plan, options, &mut recorder, shutdown_signal()).await;
         recorder.finish().map_err(|e| Failure::runtime(anyhow::anyhow!("telemetry: {e}")))?;
         let report = outcome.map_err(Failure::runtime)?;
@@ -77,14 +79,48 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     })
 }
 
+/// Read and check every device description the configuration names, before the bus is
+/// touched: each must offer what the catalogue maps into its node's PDOs; their PDO counts
+/// tell commissioning which PDOs exist.
+///
+/// # Errors
+/// An unreadable or malformed description, or one that does not offer what the catalogue
+/// maps (exit code 2, naming the file and the object).
+pub fn device_facts(config: &rig::Config) -> Result<DeviceFacts, Failure> {
+    use crate::description::{self, Role};
+    let mut facts = DeviceFacts::default();
+    let roles = [Role::Drive, Role::CartEncoder, Role::PendulumEncoder];
+    for (i, ((key, device), role)) in config.devices.all().into_iter().zip(roles).enumerate() {
+        let Some(path) = &device.eds else { continue };
+        let eds = eds::Eds::from_path(path).map_err(|e| {
+            Failure::usage(anyhow::anyhow!(
+                "devices.{key}.eds = {}: {e}",
+                path.display()
+            ))
+        })?;
+        description::check(&eds, &config.catalogue, role).map_err(|e| {
+            Failure::usage(anyhow::anyhow!(
+                "devices.{key}.eds = {}: {e}",
+                path.display()
+            ))
+        })?;
+        facts.pdo_counts[i] = description::pdo_counts(Some(&eds));
+    }
+    Ok(facts)
+}
+
+/// Open the control bus.
+///
+/// # Errors
+/// The interface cannot be opened (exit code 1).
 #[cfg(target_os = "linux")]
-fn open(iface: &str) -> Result<bus::socketcan::SocketCanBus, Failure> {
+pub fn open(iface: &str) -> Result<bus::socketcan::SocketCanBus, Failure> {
     bus::socketcan::SocketCanBus::open(iface, false)
         .map_err(|e| Failure::runtime(anyhow::anyhow!("--iface {iface}: {e}")))
 }
 
 #[cfg(not(target_os = "linux"))]
-fn open(iface: &str) -> Result<bus::sim::SimPort, Failure> {
+pub fn open(iface: &str) -> Result<bus::sim::SimPort, Failure> {
     Err(Failure::usage(anyhow::anyhow!(
         "--iface {iface}: SocketCAN needs Linux"
     )))
