@@ -14,6 +14,7 @@
 //! | `faults` | kill -9 of each program, and a restarted emulator, judged from the candump logs |
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
+//! | `interop` | python-canopen as a second master of the drive, and as the vendor tool that remapped every node |
 
 #[macro_use]
 #[path = "vcan/util.rs"]
@@ -29,6 +30,8 @@ mod boot;
 mod config;
 #[path = "vcan/faults.rs"]
 mod faults;
+#[path = "vcan/interop.rs"]
+mod interop;
 #[path = "vcan/smoke.rs"]
 mod smoke;
 #[path = "vcan/timing.rs"]

@@ -1,5 +1,6 @@
-//! Issue item 2: balance for 30 s upright, then the +0.1 m step: the cart ends within 5 mm of the
-//! target and the pendulum never leaves ±5° (ground truth from the plant link's candump log).
+//! Balance for 30 s upright, then the +0.1 m step: the cart ends within 5 mm of the target and
+//! the pendulum never leaves ±5° (ground truth from the plant link's candump log) — on the
+//! default rig and on a drive that leaves the factory with its vendor's mapping.
 
 use std::time::Duration;
 
@@ -19,8 +20,27 @@ const FINAL_TOLERANCE_M: f64 = 0.005;
 const CART_M_PER_COUNT: f64 = 10e-6;
 
 vcan_test!(balances_30_s_upright_then_follows_a_0_1_m_step, |dir| {
+    balance_and_step(dir, "");
+});
+
+// A drive as a vendor ships it (controlword alone in RPDO1, the target in RPDO2, statusword
+// alone in TPDO1 on change, the actuals on a timer, no heartbeat): the controller commissions
+// it at boot and the rig balances as well as the default one.
+vcan_test!(
+    a_drive_with_its_vendors_factory_mapping_balances_and_follows_the_step,
+    |dir| {
+        balance_and_step(dir, "[drive]\nfactory = \"vendor\"\n");
+    }
+);
+
+/// 30 s upright, then the step, judged from the plant link's ground truth; `extra` is laid
+/// over the rig's configuration.
+fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
     let spec = RigSpec {
-        config: Some(configs::steps(&[(STEP_M, UPRIGHT.as_secs_f64())])),
+        config: Some(format!(
+            "{}\n{extra}",
+            configs::steps(&[(STEP_M, UPRIGHT.as_secs_f64())])
+        )),
         ..RigSpec::default()
     };
     let mut rig = Rig::start(dir, spec);
@@ -131,4 +151,4 @@ vcan_test!(balances_30_s_upright_then_follows_a_0_1_m_step, |dir| {
     for name in ALL {
         assert_exit(&recording, name, 0);
     }
-});
+}
