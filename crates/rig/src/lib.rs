@@ -1403,4 +1403,29 @@ mod example_files {
         assert_eq!(c.timing.boot_timeout_ms, 10_000);
         assert!(c.controller.integral);
     }
+
+    #[test]
+    fn device_descriptions_are_found_beside_the_configuration_file() {
+        let dir = std::env::temp_dir().join(format!("rig-devices-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("rig.toml");
+        std::fs::write(
+            &path,
+            "[devices.drive]\neds = \"drive.eds\"\nvendor_id = 0x29C\n\
+             [devices.cart_encoder]\neds = \"/abs/enc.eds\"\n",
+        )
+        .unwrap();
+        let c = Config::load(Some(&path)).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(c.devices.drive.eds, Some(dir.join("drive.eds")));
+        assert_eq!(c.devices.drive.vendor_id, Some(0x29C));
+        assert_eq!(c.devices.drive.device_type, None);
+        assert_eq!(
+            c.devices.cart_encoder.eds,
+            Some(std::path::PathBuf::from("/abs/enc.eds"))
+        );
+        assert_eq!(c.devices.pendulum_encoder, DeviceConfig::default());
+        let bad = Config::from_toml_str("[devices.drive]\nvendor = 1\n").unwrap_err();
+        assert!(bad.to_string().contains("vendor"), "{bad}");
+    }
 }
