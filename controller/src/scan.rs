@@ -221,6 +221,10 @@ impl Scanner {
                         .collect();
                     self.sweep_ended = None;
                     self.next_send = now;
+                    if self.sweep.is_empty() {
+                        // Every node ID already answered: nothing left to ask.
+                        self.sweeps_done = self.config.sweeps;
+                    }
                 }
             }
         }
@@ -319,7 +323,16 @@ impl Scanner {
     fn on_response<F: Frame>(&mut self, now: Duration, node: u8, data: &[u8]) -> Vec<F> {
         let known = self.found.contains_key(&node);
         let work = self.discover(node);
-        if !known {
+        // An initiate response or an abort names its object; a segment does not.
+        let names = data.first().is_some_and(|c| c >> 5 != 0) && data.len() >= 4;
+        let named = names.then(|| ObjectAddr::new(u16::from_le_bytes([data[1], data[2]]), data[3]));
+        let sweep_answer = named == Some(od::DEVICE_TYPE.sub(0))
+            && !work.report.reads.contains_key(&od::DEVICE_TYPE.sub(0))
+            && work
+                .current
+                .as_ref()
+                .is_none_or(|(t, _)| t.addr() != od::DEVICE_TYPE.sub(0));
+        if !known || sweep_answer {
             // The answer to the sweep's device-type request (a value or an abort).
             let read = match data.first().map(|c| c >> 5) {
                 Some(4) => Read::Abort(AbortCode(u32::from_le_bytes([
@@ -341,11 +354,18 @@ impl Scanner {
                 }
             };
             work.report.reads.insert(od::DEVICE_TYPE.sub(0), read);
+            if work.current.is_some() {
+                return Vec::new();
+            }
             return Self::start_next(node, work, now).into_iter().collect();
         }
         let Some((transfer, _)) = work.current.as_mut() else {
             return Vec::new();
         };
+        if named.is_some_and(|addr| addr != transfer.addr()) {
+            // An answer to something this transfer did not ask (a late one, another client's).
+            return Vec::new();
+        }
         let addr = transfer.addr();
         let cob: CobId = transfer.request_cob_id();
         let mut out = Vec::new();
@@ -438,6 +458,44 @@ mod test {
             }
         }
         out
+    }
+
+    #[test]
+    fn a_node_heard_before_its_sweep_answer_keeps_its_device_type() {
+        let mut dict = BTreeMap::new();
+        dict.insert(
+            od::DEVICE_TYPE.sub(0),
+            0x0001_0196u32.to_le_bytes().to_vec(),
+        );
+        let bus = Bus {
+            nodes: BTreeMap::from([(2, dict)]),
+        };
+        let mut scanner = Scanner::new(ScanConfig::default(), Duration::ZERO);
+        scanner.restrict(&[2]);
+        let sweep: Vec<TestFrame> = scanner.poll(Duration::ZERO);
+        // Its heartbeat arrives first: the node is known and its reads begin.
+        let heartbeat = protocol::frame::classic::<TestFrame>(
+            CobId::heartbeat(NodeId::new(2).unwrap()),
+            &[0x7F],
+        );
+        let mut queue = scanner.handle(Duration::ZERO, &heartbeat);
+        queue.extend(sweep);
+        let mut now = Duration::ZERO;
+        while !scanner.is_done() {
+            while let Some(request) = queue.pop() {
+                if let Some(answer) = bus.answer(&request) {
+                    queue.extend(scanner.handle(now, &answer));
+                }
+            }
+            now = scanner
+                .next_deadline()
+                .unwrap_or(now)
+                .max(now + Duration::from_micros(1));
+            queue.extend(scanner.poll::<TestFrame>(now));
+            assert!(now < Duration::from_secs(2));
+        }
+        let (_, node) = scanner.found().next().unwrap();
+        assert_eq!(node.u32(od::DEVICE_TYPE.sub(0)), Some(0x0001_0196));
     }
 
     #[test]

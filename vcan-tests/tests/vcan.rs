@@ -14,7 +14,7 @@
 //! | `faults` | kill -9 of each program, and a restarted emulator, judged from the candump logs |
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
-//! | `interop` | python-canopen as a second master of the drive, and as the vendor tool that remapped every node |
+//! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
 
 #[macro_use]
 #[path = "vcan/util.rs"]
