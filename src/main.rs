@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use controller::cli::{decode, design, load_config, probe, run, timing};
-use sim::cli::{sim as simulate, study};
+use sim::cli::{identify, sim as simulate, study};
 
 /// CANopen controller for inverted pendulums.
 #[derive(Debug, Parser)]
@@ -23,6 +23,9 @@ enum Command {
     Sim(simulate::Args),
     /// Balance the pendulum on a CAN interface (emulators on vcan0, or a real rig).
     Run(run::Args),
+    /// Measure the rig's model (servo, pendulum, signs) on a CAN interface or with --sim on the
+    /// simulated rig, and write the configuration with it in place.
+    Identify(identify::Args),
     /// Find the CANopen nodes on a bus and compare them with the configuration.
     Probe(probe::Args),
     /// Analyse the timing of a control loop from a candump log.
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Design(args) => design::run(args),
         Command::Sim(args) => simulate::run(args),
         Command::Run(args) => run::run(args),
+        Command::Identify(args) => identify::run(args),
         Command::Probe(args) => probe::run(args),
         Command::Timing(args) => timing::run(args),
         Command::Decode(args) => decode::run(args),

@@ -43,6 +43,9 @@ pub struct Plan {
     pub target_object: Index,
     /// SI target per unit of u: the nominal servo gain K (m/s per V) or 1 (V per V).
     pub command_per_u: f64,
+    /// Added to every balancing command: −b/K, cancelling the drive's known velocity-demand
+    /// offset b (`controller.velocity_bias_m_s`); 0 without one.
+    pub command_offset_u: f64,
     /// SI target per wire unit (µm/s → 1e-6, mV → 1e-3).
     pub target_per_unit: f64,
     /// Signs of the measured signals and the command (wiring).
@@ -235,6 +238,7 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
         mode,
         target_object,
         command_per_u,
+        command_offset_u: -(c.velocity_bias_m_s / command_per_u),
         target_per_unit: scaling.drive_target_per_unit,
         position_sign: c.position_sign,
         angle_sign: c.angle_sign,

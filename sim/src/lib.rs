@@ -46,6 +46,9 @@ pub struct SimOptions {
     pub restart: Vec<(Emulator, Duration)>,
     /// Run the controller as `controller run --dry-run`: never enable the drive.
     pub dry_run: bool,
+    /// Run this identification experiment instead of balancing; the run lasts as long as
+    /// the experiment does.
+    pub identify: Option<controller::identify::experiment::ExperimentSpec>,
 }
 
 /// One of the emulator processes of the rig.
@@ -84,6 +87,8 @@ pub struct SimOutcome {
     pub bus_load: f64,
     /// Virtual duration of the whole run.
     pub elapsed: Duration,
+    /// The identification experiment's record (empty when the run balanced).
+    pub experiment: Vec<controller::identify::experiment::Row>,
 }
 
 /// A simulation that could not run.
@@ -221,8 +226,12 @@ pub async fn run_async(
         .collect();
 
     let run_options = RunOptions {
-        duration: Some(Duration::from_secs_f64(config.scenario.duration_s)),
+        duration: match options.identify {
+            Some(_) => None,
+            None => Some(Duration::from_secs_f64(config.scenario.duration_s)),
+        },
         dry_run: options.dry_run,
+        identify: options.identify,
         ..RunOptions::default()
     };
     // A task like the emulators, not the future the runtime blocks on: the runtime polls that
@@ -285,6 +294,7 @@ pub async fn run_async(
         control_bus: config.bus.control.clone(),
         bus_load,
         elapsed,
+        experiment: report.experiment,
     })
 }
 

@@ -1,10 +1,12 @@
-//! The controller's subcommands on a real bus and offline: one module each (`design`, `run`,
-//! `probe`, `timing`, `decode`), and what every subcommand of the `controller` program shares.
+//! The controller's subcommands on a real bus and offline: one module each (`design`,
+//! `identify`, `run`, `probe`, `timing`, `decode`), and what every subcommand of the
+//! `controller` program shares.
 //!
 //! Exit codes: 0 success, 1 runtime failure (safe-stopped), 2 bad usage or configuration.
 
 pub mod decode;
 pub mod design;
+pub mod identify;
 pub mod probe;
 pub mod run;
 pub mod timing;

@@ -77,14 +77,16 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     })
 }
 
+/// Open the control bus `iface`.
 #[cfg(target_os = "linux")]
-fn open(iface: &str) -> Result<bus::socketcan::SocketCanBus, Failure> {
+pub(super) fn open(iface: &str) -> Result<bus::socketcan::SocketCanBus, Failure> {
     bus::socketcan::SocketCanBus::open(iface, false)
         .map_err(|e| Failure::runtime(anyhow::anyhow!("--iface {iface}: {e}")))
 }
 
+/// Open the control bus `iface`.
 #[cfg(not(target_os = "linux"))]
-fn open(iface: &str) -> Result<bus::sim::SimPort, Failure> {
+pub(super) fn open(iface: &str) -> Result<bus::sim::SimPort, Failure> {
     Err(Failure::usage(anyhow::anyhow!(
         "--iface {iface}: SocketCAN needs Linux"
     )))

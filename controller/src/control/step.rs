@@ -6,6 +6,12 @@
 //! measurements of a cycle ([`ControlStep::measure`]), the SYNC ([`ControlStep::on_sync`]) and
 //! when to compute ([`ControlStep::compute`]). It never sees a frame, a clock or a bus: the
 //! master converts frames to measurements and passes the times in.
+//!
+//! With an identification [`Experiment`] the loop runs it instead of balancing: once the drive
+//! is enabled and both sensors have reported, each cycle's command is the experiment's, from
+//! the raw measurements (no configured sign applied: identification must not trust them); the
+//! supervisor keeps watching the sensors and the soft limit, not the angle (the pendulum
+//! hangs), and the experiment's end or fault stops the loop.
 
 use std::time::Duration;
 
@@ -18,6 +24,7 @@ use crate::control::law::Law;
 use crate::control::reference::Reference;
 use crate::control::supervisor::{self, Limits, Observation, StopCause};
 use crate::control::swing_up::{Mode, SwingUp};
+use crate::identify::experiment::{self, Experiment, ExperimentSpec, Sample};
 use crate::plan::Plan;
 use crate::telemetry::Row;
 
@@ -30,6 +37,8 @@ pub enum Phase {
     SwingUp,
     /// Balancing.
     Balancing,
+    /// Running the identification experiment.
+    Identifying,
     /// Safe-stopped (command 0, drive quick-stopped or disabled).
     Stopped,
 }
@@ -41,6 +50,7 @@ impl Phase {
             Phase::Enabling => "enabling",
             Phase::SwingUp => "swing-up",
             Phase::Balancing => "balancing",
+            Phase::Identifying => "identifying",
             Phase::Stopped => "stopped",
         }
     }
@@ -116,6 +126,8 @@ pub struct ControlStep {
     swing: Option<SwingUp>,
     /// Never enable the drive.
     dry_run: bool,
+    /// The identification experiment, when the loop runs one instead of balancing.
+    experiment: Option<Experiment>,
 }
 
 impl ControlStep {
@@ -154,7 +166,24 @@ impl ControlStep {
             sources,
             swing,
             dry_run,
+            experiment: None,
         }
+    }
+
+    /// The same loop running the identification experiment of `spec` instead of balancing.
+    pub fn with_experiment(mut self, spec: ExperimentSpec) -> Self {
+        self.experiment = Some(Experiment::new(spec));
+        self
+    }
+
+    /// Return what the identification experiment recorded (empty without one).
+    pub fn experiment_rows(&self) -> &[experiment::Row] {
+        self.experiment.as_ref().map_or(&[], |e| e.rows())
+    }
+
+    /// Return the node of a sensor that has not reported once since the start.
+    pub fn unseen_source(&self) -> Option<u8> {
+        (0..2).find(|&i| !self.seen[i]).map(|i| self.sources[i])
     }
 
     /// Return the plan the loop runs.
@@ -251,7 +280,9 @@ impl ControlStep {
             && self.drive_state == Some(enable::ready_state(self.dry_run))
             && self.seen == [true; 2]
         {
-            self.phase = if self.plan.swing_up {
+            self.phase = if self.experiment.is_some() {
+                Phase::Identifying
+            } else if self.plan.swing_up {
                 Phase::SwingUp
             } else {
                 Phase::Balancing
@@ -293,7 +324,7 @@ impl ControlStep {
         // Far from upright the linear model means nothing: swing-up runs on finite differences,
         // and the Kalman filter takes over from their estimate when balancing starts.
         let fd = self.fallback.update(&continuous);
-        if swinging {
+        if swinging || self.phase == Phase::Identifying {
             self.x.copy_from(fd);
         } else {
             self.x.copy_from(self.estimator.update(&y, acting));
@@ -301,7 +332,7 @@ impl ControlStep {
         let t = self
             .balancing_since
             .map_or(0.0, |t0| self.sync_at.saturating_sub(t0).as_secs_f64());
-        let r = if self.phase == Phase::Enabling {
+        let r = if matches!(self.phase, Phase::Enabling | Phase::Identifying) {
             0.0
         } else {
             self.reference.at(t)
@@ -310,7 +341,12 @@ impl ControlStep {
         self.reference_state[plan.position_index] = r;
 
         let mut cause = None;
-        if !stopping && matches!(self.phase, Phase::Balancing | Phase::SwingUp) {
+        if !stopping
+            && matches!(
+                self.phase,
+                Phase::Balancing | Phase::SwingUp | Phase::Identifying
+            )
+        {
             let obs = Observation {
                 encoder_age: [
                     (self.sources[0], self.age[0]),
@@ -322,6 +358,28 @@ impl ControlStep {
             };
             cause = supervisor::check(&self.limits, &obs);
         }
+        // The experiment sees the sensors as they count, before any configured sign.
+        let identify = match (self.phase, self.experiment.as_mut()) {
+            (Phase::Identifying, Some(e)) if !stopping && cause.is_none() => {
+                match e.step(Sample {
+                    position: self.measured[0],
+                    angle: self.measured[1],
+                }) {
+                    experiment::Step::Command(u) => Some(u),
+                    experiment::Step::Done => {
+                        cause = Some(StopCause::ExperimentDone);
+                        None
+                    }
+                    experiment::Step::Fault(f) => {
+                        cause = Some(StopCause::Experiment {
+                            reason: f.to_string(),
+                        });
+                        None
+                    }
+                }
+            }
+            _ => None,
+        };
         let stopping = stopping || cause.is_some();
 
         let mut switched = None;
@@ -335,6 +393,11 @@ impl ControlStep {
                 let (u, saturated) = self.law_or_swing(&mut switched);
                 (u, saturated, Controlword::enable_operation())
             }
+            Phase::Identifying if !stopping => (
+                identify.unwrap_or(0.0),
+                false,
+                Controlword::enable_operation(),
+            ),
             _ => {
                 // Safe stop: command zero and quick-stop the drive.
                 self.phase = Phase::Stopped;
@@ -344,6 +407,13 @@ impl ControlStep {
         self.commands = [u, self.commands[0]];
         self.enable.sent(controlword);
         let plan = &self.plan;
+        // The model's command acts on the plant; the drive's known demand offset is cancelled
+        // on top (the estimator is told the model's command, above).
+        let u = if matches!(self.phase, Phase::Balancing | Phase::SwingUp) {
+            u + plan.command_offset_u
+        } else {
+            u
+        };
         Computed {
             command: Command {
                 controlword,

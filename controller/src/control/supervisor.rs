@@ -33,12 +33,16 @@ pub enum StopCause {
         /// The drive's last reported state (`None`: it never reported one).
         state: Option<protocol::cia402::State>,
     },
+    /// The identification experiment ran to its end: not a fault.
+    ExperimentDone,
+    /// The identification experiment could not go on (the rig did not move, left its travel).
+    Experiment { reason: String },
 }
 
 impl StopCause {
     /// A fault stop (exit code 1) as opposed to a requested one (exit code 0).
     pub fn is_fault(&self) -> bool {
-        !matches!(self, StopCause::Requested)
+        !matches!(self, StopCause::Requested | StopCause::ExperimentDone)
     }
 
     /// A short machine-readable name (telemetry column, logs).
@@ -54,6 +58,8 @@ impl StopCause {
             StopCause::NodeRebooted { .. } => "node-rebooted",
             StopCause::BusFailure { .. } => "bus-failure",
             StopCause::EnableTimeout { .. } => "enable-timeout",
+            StopCause::ExperimentDone => "experiment-done",
+            StopCause::Experiment { .. } => "experiment",
         }
     }
 }
@@ -83,6 +89,8 @@ impl fmt::Display for StopCause {
             StopCause::HeartbeatLost { node } => write!(f, "node {node}: heartbeat lost"),
             StopCause::NodeRebooted { node } => write!(f, "node {node}: rebooted"),
             StopCause::BusFailure { reason } => write!(f, "bus failure: {reason}"),
+            StopCause::ExperimentDone => write!(f, "identification experiment complete"),
+            StopCause::Experiment { reason } => write!(f, "identification: {reason}"),
             StopCause::EnableTimeout {
                 node,
                 timeout_ms,

@@ -59,6 +59,24 @@ impl ExperimentSpec {
     }
 }
 
+impl ExperimentSpec {
+    /// The experiment for document 001's arm (position = arm angle in rad, command in V):
+    /// ±1.5 V pulses, ±0.5 rad travel.
+    pub fn rotary(sample_period_s: f64, nominal_gain_rad_s_v: f64, swing_hz: f64) -> Self {
+        ExperimentSpec {
+            sample_period_s,
+            travel: 0.5,
+            command_limit: 3.0,
+            pulse: 1.5,
+            nominal_gain: nominal_gain_rad_s_v,
+            hold_per_s: 2.0,
+            expected_swing_hz: swing_hz,
+            excitation: 0.1,
+            swing_s: 8.0,
+        }
+    }
+}
+
 /// The stage of the experiment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]

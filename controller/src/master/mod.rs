@@ -67,6 +67,8 @@ pub struct RunOptions {
     /// What the nodes must report at boot (device type, identity); nothing is checked by
     /// default.
     pub expect: Expectations,
+    /// Run this identification experiment instead of balancing (the pendulum hanging).
+    pub identify: Option<crate::identify::experiment::ExperimentSpec>,
 }
 
 /// What a run ended with.
@@ -82,6 +84,8 @@ pub struct Report {
     pub rx: RxCounters,
     /// Time from the start of the run to balancing (or swing-up) starting: loop time 0.
     pub boot_time: Option<Duration>,
+    /// The identification experiment's record (empty when the run balanced).
+    pub experiment: Vec<crate::identify::experiment::Row>,
 }
 
 /// Something the master asks its shell to do, in order.

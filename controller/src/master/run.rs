@@ -68,15 +68,19 @@ impl Setup {
             .swing_up
             .then(|| swing_up_for(config, plan.sample_period_s));
         let drive_configuration = boot::configuration(config, &plan, ids, ids.drive);
+        let control = ControlStep::new(
+            plan,
+            Reference::from_scenario(&config.scenario),
+            limits,
+            sources,
+            swing,
+            options.dry_run,
+        );
         Setup {
-            control: ControlStep::new(
-                plan,
-                Reference::from_scenario(&config.scenario),
-                limits,
-                sources,
-                swing,
-                options.dry_run,
-            ),
+            control: match options.identify {
+                Some(spec) => control.with_experiment(spec),
+                None => control,
+            },
             period: Duration::from_secs_f64(timing.sample_period_s),
             heartbeat_timeout: Duration::from_millis(timing.heartbeat_timeout_ms.into()),
             enable_timeout_ms: timing.enable_timeout_ms,
@@ -184,6 +188,7 @@ impl Run {
             late_cycles: self.late_cycles,
             rx: shared.rx,
             boot_time: self.boot_time,
+            experiment: self.s.control.experiment_rows().to_vec(),
         }
     }
 
@@ -396,10 +401,19 @@ impl Run {
                     out,
                 );
             } else if control.phase() == Phase::Enabling && t > self.enable_deadline {
-                let cause = StopCause::EnableTimeout {
-                    node: self.s.ids.drive.get(),
-                    timeout_ms: self.s.enable_timeout_ms,
-                    state: control.drive_state(),
+                // A drive that is ready waits for a sensor that never reported: name that one.
+                let ready = control.drive_state()
+                    == Some(crate::control::enable::ready_state(self.s.dry_run));
+                let cause = match control.unseen_source().filter(|_| ready) {
+                    Some(node) => StopCause::StaleEncoder {
+                        node,
+                        cycles: self.cycles.min(u64::from(u32::MAX)) as u32,
+                    },
+                    None => StopCause::EnableTimeout {
+                        node: self.s.ids.drive.get(),
+                        timeout_ms: self.s.enable_timeout_ms,
+                        state: control.drive_state(),
+                    },
                 };
                 self.stop_for(cause, "safe stop", out);
             } else if let (Some(d), Some(t0)) = (self.s.duration, control.balancing_since()) {

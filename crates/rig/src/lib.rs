@@ -36,6 +36,7 @@ pub struct Config {
     pub encoders: EncoderConfig,
     pub controller: ControllerConfig,
     pub scenario: ScenarioConfig,
+    pub identify: IdentifyConfig,
 }
 
 impl Default for Config {
@@ -50,6 +51,7 @@ impl Default for Config {
             encoders: EncoderConfig::default(),
             controller: ControllerConfig::default(),
             scenario: ScenarioConfig::default(),
+            identify: IdentifyConfig::default(),
         };
         // The defaults agree by construction.
         let _ = config.sync_catalogue_timing();
@@ -515,6 +517,10 @@ pub struct ControllerConfig {
     pub command_sign: f64,
     /// Swing up from hanging down before balancing.
     pub swing_up: bool,
+    /// Constant offset the drive adds to its velocity demand, in m/s (what `controller
+    /// identify` measures as the servo's bias): the command gets −b/K, K = the model's
+    /// `plant.cart.servo_gain`, so that the demand sent cancels it. Cart only.
+    pub velocity_bias_m_s: f64,
 }
 
 impl Default for ControllerConfig {
@@ -536,6 +542,7 @@ impl Default for ControllerConfig {
             angle_sign: 1.0,
             command_sign: 1.0,
             swing_up: false,
+            velocity_bias_m_s: 0.0,
         }
     }
 }
@@ -616,6 +623,32 @@ impl Default for ScenarioConfig {
             seed: 1,
         }
     }
+}
+
+/// The experiment of `controller identify` (`[identify]`): how far and how hard it may move
+/// the rig. Every key is optional; an absent one takes the plant's default (the cart's: ±5 cm
+/// travel, ±0.08 pulses; the rotary arm's: ±0.5 rad, ±1.5 V).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentifyConfig {
+    /// Largest distance from the start the cart (m) or arm (rad) may reach.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub travel: Option<f64>,
+    /// Amplitude of the probe and servo pulses (volt-equivalent, or V).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pulse: Option<f64>,
+    /// Gain of the weak position hold between pulses, in 1/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_per_s: Option<f64>,
+    /// Amplitude of the resonant excitation of the pendulum (m or rad).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub excitation: Option<f64>,
+    /// How long the free swing is recorded, in s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub swing_s: Option<f64>,
+    /// Largest command of the experiment (volt-equivalent, or V).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command_limit: Option<f64>,
 }
 
 /// A configuration error: names the offending value and what was expected.
@@ -921,6 +954,28 @@ impl Config {
                 "controller.q[{i}] = {q}: weights must be >= 0"
             );
         }
+        ensure!(
+            self.controller.velocity_bias_m_s.is_finite()
+                && (self.controller.velocity_bias_m_s == 0.0 || self.plant.kind == PlantKind::Cart),
+            "controller.velocity_bias_m_s = {}: must be finite, and 0 unless plant.kind = \"cart\"",
+            self.controller.velocity_bias_m_s
+        );
+        let i = &self.identify;
+        for (name, v) in [
+            ("identify.travel", i.travel),
+            ("identify.pulse", i.pulse),
+            ("identify.hold_per_s", i.hold_per_s),
+            ("identify.excitation", i.excitation),
+            ("identify.swing_s", i.swing_s),
+            ("identify.command_limit", i.command_limit),
+        ] {
+            if let Some(v) = v {
+                ensure!(
+                    v.is_finite() && v > 0.0,
+                    "{name} = {v}: must be a finite number > 0"
+                );
+            }
+        }
         for (name, v) in [
             ("controller.position_sign", self.controller.position_sign),
             ("controller.angle_sign", self.controller.angle_sign),
@@ -1069,6 +1124,27 @@ mod test {
                 "{err}"
             );
         }
+    }
+
+    #[test]
+    fn identify_and_velocity_bias_are_checked_by_key() {
+        let c = Config::from_toml_str(
+            "[identify]\ntravel = 0.03\n[controller]\nvelocity_bias_m_s = 0.02\n",
+        )
+        .unwrap();
+        assert_eq!(c.identify.travel, Some(0.03));
+        assert_eq!(c.identify.pulse, None);
+        assert_eq!(c.controller.velocity_bias_m_s, 0.02);
+        let err = Config::from_toml_str("[identify]\nswing_s = -1.0\n").unwrap_err();
+        assert_eq!(err.0, "identify.swing_s = -1: must be a finite number > 0");
+        let err = Config::from_toml_str(
+            "[plant]\nkind = \"rotary\"\n[drive]\nmode = \"voltage\"\n[controller]\nvelocity_bias_m_s = 0.1\n",
+        )
+        .unwrap_err();
+        assert!(
+            err.0.starts_with("controller.velocity_bias_m_s = 0.1:"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -1,4 +1,6 @@
-//! The simulated rig's subcommands: `sim` and `study`.
+//! The simulated rig's subcommands: `sim`, `study`, and `identify` (on a real bus or on the
+//! simulated rig).
 
+pub mod identify;
 pub mod sim;
 pub mod study;
