@@ -45,11 +45,36 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Design for the plant of a rig configuration (e.g. the one `controller identify`
+    /// wrote): its model, weights, sample time and drive delay, unless given here; then the
+    /// gain the loop would run with it.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["plant", "param"])]
+    pub config: Option<std::path::PathBuf>,
 }
 
 /// Run `controller design`.
-pub fn run(args: Args) -> Result<ExitCode, Failure> {
-    let plant = load_plant(&args.plant, &args.param)?;
+pub fn run(mut args: Args) -> Result<ExitCode, Failure> {
+    let config = args
+        .config
+        .as_deref()
+        .map(|path| super::load_config(Some(path)))
+        .transpose()?;
+    let (plant, loop_plan) = match &config {
+        Some(config) => {
+            let plan = crate::plan::plan(config).map_err(Failure::usage)?;
+            let c = &config.controller;
+            if args.q.is_none() && !c.q.is_empty() {
+                args.q = Some(c.q.iter().map(f64::to_string).collect::<Vec<_>>().join(","));
+            }
+            args.r = args.r.or_else(|| Some(c.r.to_string()));
+            if args.ts.is_none() {
+                args.ts = Some(plan.sample_period_s);
+                args.delay_steps = plan.delay_steps;
+            }
+            (plan.plant.clone(), Some(plan))
+        }
+        None => (load_plant(&args.plant, &args.param)?, None),
+    };
     let options = options(&args, &plant)?;
     let report = design::report(&plant, &options)
         .map_err(|e| Failure::usage(anyhow!("{}{e}", flag_for(&e, &args))))?;
@@ -59,6 +84,25 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         println!("{text}");
     } else {
         println!("{report}");
+        if let Some(plan) = &loop_plan {
+            let g = &plan.gains;
+            println!(
+                "the loop's gain with {}: k = {:?}{}{}",
+                args.config
+                    .as_deref()
+                    .map_or(String::new(), |p| p.display().to_string()),
+                g.state
+                    .iter()
+                    .map(|v| (v * 1e4).round() / 1e4)
+                    .collect::<Vec<_>>(),
+                g.delayed_input
+                    .map(|k| format!(", k_u = {k:.4}"))
+                    .unwrap_or_default(),
+                g.integral
+                    .map(|k| format!(", k_i = {k:.4}"))
+                    .unwrap_or_default(),
+            );
+        }
     }
     match report.failures().first() {
         None => Ok(ExitCode::SUCCESS),

@@ -25,6 +25,7 @@ use crate::telemetry::Recorder;
 
 /// Arguments of `controller identify` on a CAN interface.
 #[derive(Debug, Clone, clap::Args)]
+#[group(skip)]
 pub struct Args {
     /// CAN interface of the control bus (overrides `bus.control`).
     #[arg(long, value_name = "IF")]
