@@ -67,7 +67,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             }
             None => Recorder::None,
         };
-        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run, devices };
+        let options = RunOptions { duration: args.duration.map(Duration::from_secs_f64), dry_run: args.dry_run, devices, identify: None };
         let outcome = node::run(bus, &config, plan, options, &mut recorder, shutdown_signal()).await;
         recorder.finish().map_err(|e| Failure::runtime(anyhow::anyhow!("telemetry: {e}")))?;
         let report = outcome.map_err(Failure::runtime)?;
@@ -119,6 +119,7 @@ pub fn open(iface: &str) -> Result<bus::socketcan::SocketCanBus, Failure> {
         .map_err(|e| Failure::runtime(anyhow::anyhow!("--iface {iface}: {e}")))
 }
 
+/// Open the control bus `iface`.
 #[cfg(not(target_os = "linux"))]
 pub fn open(iface: &str) -> Result<bus::sim::SimPort, Failure> {
     Err(Failure::usage(anyhow::anyhow!(

@@ -68,6 +68,8 @@ pub struct RunOptions {
     pub dry_run: bool,
     /// What the device descriptions say of the nodes (their PDO counts).
     pub devices: DeviceFacts,
+    /// Run this identification experiment instead of balancing (the pendulum hanging).
+    pub identify: Option<crate::identify::experiment::ExperimentSpec>,
 }
 
 /// What a run ended with.
@@ -83,6 +85,8 @@ pub struct Report {
     pub rx: RxCounters,
     /// Time from the start of the run to balancing (or swing-up) starting: loop time 0.
     pub boot_time: Option<Duration>,
+    /// The identification experiment's record (empty when the run balanced).
+    pub experiment: Vec<crate::identify::experiment::Row>,
 }
 
 /// Something the master asks its shell to do, in order.
