@@ -14,7 +14,7 @@ pub mod node;
 pub mod od;
 pub mod run;
 
-pub use emulator::Output;
-pub use node::{Counters, DriveNode};
+pub use emulator::NodeOutput;
+pub use node::{DriveCounters, DriveNode};
 pub use od::{DriveDictionary, DriveSetup};
 pub use run::{DriveReport, MAX_PHYSICS_RATE_HZ, control_filters, node, validate};

@@ -41,12 +41,12 @@ use slave::od::Value;
 use slave::{Disposition, Event, Events, Slave};
 
 use crate::od::{DriveDictionary, DriveSetup, to_units_i32};
-use emulator::{Event as ShellEvent, Output};
+use emulator::{Event as ShellEvent, NodeOutput};
 use plant::{Plant, Simulator, StepReport};
 
 /// What the node counted (the slave core's counters plus the drive's own).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counters {
+pub struct DriveCounters {
     /// Frames for this node that did not decode.
     pub malformed: u64,
     /// Frames for this node not processed in the present NMT state.
@@ -117,7 +117,7 @@ pub struct DriveNode {
     on_demand: bool,
     /// What the process values in the dictionary were last computed from.
     process_inputs: Option<ProcessInputs>,
-    counters: Counters,
+    counters: DriveCounters,
 }
 
 /// Everything the process values (0x6041, 0x6061, 0x6064, 0x606C, 0x2011) follow from: while
@@ -172,7 +172,7 @@ impl DriveNode {
             published: 0,
             on_demand: false,
             process_inputs: None,
-            counters: Counters::default(),
+            counters: DriveCounters::default(),
         }
     }
 
@@ -225,9 +225,9 @@ impl DriveNode {
     }
 
     /// The counters, with the slave core's.
-    pub fn counters(&self) -> Counters {
+    pub fn counters(&self) -> DriveCounters {
         let slave = self.slave.counters();
-        Counters {
+        DriveCounters {
             malformed: slave.malformed,
             ignored_in_state: slave.ignored_in_state,
             unknown_nmt: slave.unknown_nmt,
@@ -240,7 +240,7 @@ impl DriveNode {
 
     /// Boot: the boot-up message, pre-operational, CiA 402 Switch on disabled. What it
     /// produces is appended to `out`, as for every call of the node.
-    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         self.process_inputs = None;
         self.advance(now, out);
         let core = self.slave.boot::<F>(now);
@@ -252,7 +252,7 @@ impl DriveNode {
     }
 
     /// Process one received frame at `now` (the time since the node's start it arrived).
-    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut Output<F>) {
+    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut NodeOutput<F>) {
         self.advance(now, out);
         let core = self.slave.handle_frame(now, frame);
         if core.disposition == Disposition::NotMine {
@@ -265,7 +265,7 @@ impl DriveNode {
     }
 
     /// Run the timers and the physics up to `now`.
-    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         self.advance(now, out);
         self.poll_slave(now, out);
         self.refresh_process_values();
@@ -274,11 +274,11 @@ impl DriveNode {
 
     /// Send the transmit PDOs of type 255 whose values changed (the statusword of the vendor
     /// factory mapping): a CiA 402 drive's event is a change of what it reports.
-    fn send_changed_tpdos<F: Frame>(&mut self, out: &mut Output<F>) {
+    fn send_changed_tpdos<F: Frame>(&mut self, out: &mut NodeOutput<F>) {
         out.control.extend(self.slave.changed_tpdos::<F>());
     }
 
-    fn poll_slave<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    fn poll_slave<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         let booting = self.slave.state() == NmtState::BootUp;
         let core = self.slave.poll::<F>(now);
         if booting {
@@ -312,7 +312,7 @@ impl DriveNode {
 
     /// Power down at `now`: stop the axis, publish the last state, send a last heartbeat that
     /// reports the node stopped.
-    pub fn shutdown<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    pub fn shutdown<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         self.advance(now, out);
         self.state = State::SwitchOnDisabled;
         self.demand = 0.0;
@@ -333,7 +333,7 @@ impl DriveNode {
 
     /// Bring physics and timers up to `now`, in time order: the steps up to each timer that
     /// fell due, that timer, and so on.
-    fn advance<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    fn advance<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         while let Some(timer) = self.next_timer().filter(|&t| t <= now) {
             self.step_to(timer, out);
             self.poll_slave(timer, out);
@@ -344,7 +344,7 @@ impl DriveNode {
         }
     }
 
-    fn publish_newest<F: Frame>(&mut self, out: &mut Output<F>) {
+    fn publish_newest<F: Frame>(&mut self, out: &mut NodeOutput<F>) {
         let k = self.sim.steps();
         if k > self.published {
             self.published = k;
@@ -353,7 +353,7 @@ impl DriveNode {
         }
     }
 
-    fn step_to<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    fn step_to<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         let due = self.sim.steps_due_at(now);
         for _ in 0..due {
             let h = self.sim.step_s();
@@ -483,7 +483,7 @@ impl DriveNode {
         }
     }
 
-    fn after_step<F: Frame>(&mut self, report: StepReport, out: &mut Output<F>) {
+    fn after_step<F: Frame>(&mut self, report: StepReport, out: &mut NodeOutput<F>) {
         let entered = report.beyond_limit && !self.beyond_limit;
         self.beyond_limit = report.beyond_limit;
         if entered && self.sim.is_released() {
@@ -550,7 +550,7 @@ impl DriveNode {
         }
     }
 
-    fn on_controlword<F: Frame>(&mut self, cw: Controlword, out: &mut Output<F>) {
+    fn on_controlword<F: Frame>(&mut self, cw: Controlword, out: &mut NodeOutput<F>) {
         let previous = self.controlword;
         self.controlword = cw;
         let Some(command) = cw.command_after(previous) else {
@@ -579,7 +579,7 @@ impl DriveNode {
         }
     }
 
-    fn fault<F: Frame>(&mut self, code: ErrorCode, out: &mut Output<F>) {
+    fn fault<F: Frame>(&mut self, code: ErrorCode, out: &mut NodeOutput<F>) {
         self.slave
             .od_mut()
             .set(od::ERROR_CODE.var(), Value::U16(code.0));
@@ -595,7 +595,7 @@ impl DriveNode {
 
     // --- events of the slave core ----------------------------------------------------------
 
-    fn handle_events<F: Frame>(&mut self, events: Events, out: &mut Output<F>) {
+    fn handle_events<F: Frame>(&mut self, events: Events, out: &mut NodeOutput<F>) {
         for event in events {
             match event {
                 Event::StateChanged { from, to } => {
@@ -665,7 +665,7 @@ impl DriveNode {
         }
     }
 
-    fn on_written<F: Frame>(&mut self, addr: ObjectAddr, out: &mut Output<F>) {
+    fn on_written<F: Frame>(&mut self, addr: ObjectAddr, out: &mut NodeOutput<F>) {
         let od = self.slave.od();
         if addr == od::CONTROLWORD.var() {
             let raw = od.get_i64(addr).unwrap_or(0);

@@ -5,13 +5,13 @@ use std::fmt;
 use std::time::Duration;
 
 use bus::{Filter, Frame};
-use emulator::{Node, Output};
+use emulator::{Node, NodeOutput};
 use protocol::catalogue::Catalogue;
 use protocol::cia402::State;
 use protocol::id::CobId;
 use rig::{Config, ConfigError};
 
-use crate::node::{Counters, DriveNode};
+use crate::node::{DriveCounters, DriveNode};
 
 /// The highest physics rate the loop accepts, Hz (one step every 10 µs).
 pub const MAX_PHYSICS_RATE_HZ: f64 = 100_000.0;
@@ -20,7 +20,7 @@ pub const MAX_PHYSICS_RATE_HZ: f64 = 100_000.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveReport {
     /// The node's frame counters.
-    pub counters: Counters,
+    pub counters: DriveCounters,
     /// Physics steps taken.
     pub physics_steps: u64,
     /// The CiA 402 state at the end.
@@ -37,7 +37,7 @@ impl fmt::Display for DriveReport {
     }
 }
 
-impl fmt::Display for Counters {
+impl fmt::Display for DriveCounters {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
@@ -129,15 +129,15 @@ impl Node for DriveNode {
         control_filters(self.catalogue())
     }
 
-    fn boot(&mut self, now: Duration, out: &mut Output) {
+    fn boot(&mut self, now: Duration, out: &mut NodeOutput) {
         DriveNode::boot(self, now, out);
     }
 
-    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut Output) {
+    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput) {
         self.handle_frame(now, frame, out);
     }
 
-    fn poll(&mut self, now: Duration, out: &mut Output) {
+    fn poll(&mut self, now: Duration, out: &mut NodeOutput) {
         DriveNode::poll(self, now, out);
     }
 
@@ -145,7 +145,7 @@ impl Node for DriveNode {
         DriveNode::next_deadline(self)
     }
 
-    fn shutdown(&mut self, now: Duration, out: &mut Output) {
+    fn shutdown(&mut self, now: Duration, out: &mut NodeOutput) {
         DriveNode::shutdown(self, now, out);
     }
 

@@ -8,7 +8,7 @@ use bus::{Bus, Frame};
 use drive_emulator::DriveReport;
 use emulator::testing::{SimRig, classic, scripted_command};
 use emulator::truth::SamplingHub;
-use emulator::{Truth, serve};
+use emulator::{TruthSource, serve};
 use protocol::cia402::State;
 use protocol::plant_link::PlantState;
 use rig::Config;
@@ -25,9 +25,9 @@ type Rig = SimRig<DriveReport>;
 /// simulated rig, instead of on its physics timer.
 fn start(config: Config, served: bool) -> Rig {
     let source = if served {
-        Truth::Serve(SamplingHub::new().serve())
+        TruthSource::Serve(SamplingHub::new().serve())
     } else {
-        Truth::Link
+        TruthSource::Link
     };
     SimRig::start(drive_emulator::node(&config).unwrap(), source)
 }
@@ -229,9 +229,9 @@ async fn truth_of_a_scripted_run(served: bool) -> Vec<(bus::Timestamp, PlantStat
     // Kept for the whole run: the served drive steps only when called.
     let hub = SamplingHub::new();
     let source = if served {
-        Truth::Serve(hub.serve())
+        TruthSource::Serve(hub.serve())
     } else {
-        Truth::Link
+        TruthSource::Link
     };
     let drive = tokio::spawn(serve(
         drive_emulator::node(&Config::default()).unwrap(),

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use bus::Filter;
 use embedded_can::Frame;
-use emulator::Output;
+use emulator::NodeOutput;
 use protocol::id::{CobId, FunctionCode};
 use protocol::plant_link::PlantState;
 use slave::Disposition;
@@ -15,7 +15,7 @@ use crate::setup::Setup;
 
 /// What the emulator counted (logged at exit).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counters {
+pub struct EncoderCounters {
     /// Control-bus frames for an encoder node that failed to decode.
     pub malformed: u64,
     /// Control-bus frames for an encoder node not processed in its NMT state.
@@ -29,7 +29,7 @@ pub struct Counters {
     pub plant_link_malformed: u64,
 }
 
-impl fmt::Display for Counters {
+impl fmt::Display for EncoderCounters {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
@@ -64,7 +64,7 @@ pub struct Emulator {
     sync_cob_id: CobId,
     /// The control-bus frames on which a node samples its position.
     sampling: Vec<Filter>,
-    counters: Counters,
+    counters: EncoderCounters,
 }
 
 impl Emulator {
@@ -75,7 +75,7 @@ impl Emulator {
             pendulum: EncoderNode::new(&setup.pendulum, setup),
             sync_cob_id: CobId::SYNC,
             sampling: Vec::new(),
-            counters: Counters::default(),
+            counters: EncoderCounters::default(),
         };
         emulator.sampling = emulator.sampling_filters();
         emulator
@@ -122,7 +122,7 @@ impl Emulator {
     }
 
     /// Return the counters.
-    pub fn counters(&self) -> Counters {
+    pub fn counters(&self) -> EncoderCounters {
         self.counters
     }
 
@@ -132,13 +132,13 @@ impl Emulator {
     }
 
     /// Send both boot-up messages.
-    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    pub fn boot<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         out.control.extend(self.cart.boot(now));
         out.control.extend(self.pendulum.boot(now));
     }
 
     /// Process a control-bus frame received at `now`.
-    pub fn handle_control<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut Output<F>) {
+    pub fn handle_control<F: Frame>(&mut self, now: Duration, frame: &F, out: &mut NodeOutput<F>) {
         let cart = self.cart.handle_frame(now, frame);
         let pendulum = self.pendulum.handle_frame(now, frame);
         let dispositions = [cart.disposition, pendulum.disposition];
@@ -171,7 +171,7 @@ impl Emulator {
     }
 
     /// Run both nodes' timers.
-    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut Output<F>) {
+    pub fn poll<F: Frame>(&mut self, now: Duration, out: &mut NodeOutput<F>) {
         out.control.extend(self.cart.poll(now).frames);
         out.control.extend(self.pendulum.poll(now).frames);
     }

@@ -22,7 +22,7 @@ mod run;
 pub mod setup;
 
 pub use counter::{Counter, Scale};
-pub use emulator::{Counters, Emulator};
+pub use emulator::{Emulator, EncoderCounters};
 pub use node::EncoderNode;
 pub use run::{EncoderReport, control_filters, node};
 pub use setup::{EncoderSetup, Setup};

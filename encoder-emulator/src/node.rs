@@ -15,8 +15,8 @@ use rand_distr::{Distribution, Normal};
 use rig::EncoderRole;
 use slave::pdo::{self, Direction, PdoParams, transmission};
 use slave::{
-    CommunicationConfig, Dictionary, Entry, Event, Identity, NmtState, Output, Reset, Slave, Value,
-    insert_communication_objects,
+    CommunicationConfig, Dictionary, Entry, Event, Identity, NmtState, Reset, Slave, SlaveOutput,
+    Value, insert_communication_objects,
 };
 
 use crate::counter::{Counter, Scale};
@@ -37,7 +37,7 @@ const TPDO1_EVENT_TIMER: ObjectAddr = TPDO1_COMMUNICATION.sub(pdo_communication:
 
 /// The latest true state of the encoder's coordinate, with its local receive time.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Truth {
+pub struct CoordinateTruth {
     /// When the plant-link frame was received (the node's time base).
     pub received: Duration,
     /// The coordinate, in m or rad.
@@ -46,7 +46,7 @@ pub struct Truth {
     pub velocity: f64,
 }
 
-impl Truth {
+impl CoordinateTruth {
     /// The coordinate extrapolated to `t` with the velocity, at most [`MAX_EXTRAPOLATION`]
     /// forward (or back).
     pub fn at(&self, t: Duration) -> f64 {
@@ -80,7 +80,7 @@ pub struct EncoderNode {
     rng: ChaCha8Rng,
     noise: Option<Normal<f64>>,
     latency: Duration,
-    truth: Option<Truth>,
+    truth: Option<CoordinateTruth>,
     started: Option<Duration>,
     jumps_applied_until_s: f64,
     frozen: Option<u32>,
@@ -237,7 +237,7 @@ impl EncoderNode {
             return;
         }
         self.counter.power_on(position);
-        self.truth = Some(Truth {
+        self.truth = Some(CoordinateTruth {
             received,
             position,
             velocity,
@@ -245,7 +245,7 @@ impl EncoderNode {
     }
 
     /// Process a control-bus frame received at `now`.
-    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> SlaveOutput<F> {
         if self.is_sdo_request(frame) {
             // A read of 0x6004 over SDO gets the present position.
             self.sample(now.saturating_sub(self.latency));
@@ -260,7 +260,7 @@ impl EncoderNode {
     }
 
     /// Run the timers (heartbeat, cyclic timer).
-    pub fn poll<F: Frame>(&mut self, now: Duration) -> Output<F> {
+    pub fn poll<F: Frame>(&mut self, now: Duration) -> SlaveOutput<F> {
         if self.started.is_none() {
             self.started = Some(now);
         }
@@ -280,7 +280,7 @@ impl EncoderNode {
         self.slave.next_deadline()
     }
 
-    fn react<F: Frame>(&mut self, now: Duration, mut out: Output<F>) -> Output<F> {
+    fn react<F: Frame>(&mut self, now: Duration, mut out: SlaveOutput<F>) -> SlaveOutput<F> {
         let events = std::mem::take(&mut out.events);
         for event in &events {
             match event {

@@ -5,11 +5,11 @@ use std::fmt;
 use std::time::Duration;
 
 use bus::{Filter, Frame};
-use emulator::{Node, Output};
+use emulator::{Node, NodeOutput};
 use protocol::plant_link::{PLANT_STATE_ID, PlantState};
 use rig::{Config, ConfigError};
 
-use crate::emulator::{Counters, Emulator};
+use crate::emulator::{Emulator, EncoderCounters};
 use crate::node::NodeStats;
 use crate::setup::Setup;
 
@@ -17,7 +17,7 @@ use crate::setup::Setup;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct EncoderReport {
     /// Frame counters of the pair.
-    pub counters: Counters,
+    pub counters: EncoderCounters,
     /// Cart (or arm) encoder, pendulum encoder.
     pub nodes: [NodeStats; 2],
 }
@@ -65,19 +65,19 @@ impl Node for Emulator {
         vec![Filter::standard(PLANT_STATE_ID.raw())]
     }
 
-    fn boot(&mut self, now: Duration, out: &mut Output) {
+    fn boot(&mut self, now: Duration, out: &mut NodeOutput) {
         Emulator::boot(self, now, out);
     }
 
-    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut Output) {
+    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput) {
         self.handle_control(now, frame, out);
     }
 
-    fn handle_plant_link(&mut self, now: Duration, frame: &Frame, _out: &mut Output) {
+    fn handle_plant_link(&mut self, now: Duration, frame: &Frame, _out: &mut NodeOutput) {
         Emulator::handle_plant_link(self, now, frame);
     }
 
-    fn poll(&mut self, now: Duration, out: &mut Output) {
+    fn poll(&mut self, now: Duration, out: &mut NodeOutput) {
         Emulator::poll(self, now, out);
     }
 

@@ -4,7 +4,7 @@ use std::f64::consts::{PI, TAU};
 use std::time::Duration;
 
 use embedded_can::Frame;
-use emulator::Output;
+use emulator::NodeOutput;
 use encoder_emulator::{Emulator, Setup};
 use protocol::frame::{TestFrame, classic, frame_cob_id};
 use protocol::id::CobId;
@@ -21,19 +21,19 @@ trait Calls {
 
 impl Calls for Emulator {
     fn boot_frames(&mut self, now: Duration) -> Vec<TestFrame> {
-        let mut out = Output::default();
+        let mut out = NodeOutput::default();
         self.boot(now, &mut out);
         out.control
     }
 
     fn control(&mut self, now: Duration, frame: &TestFrame) -> Vec<TestFrame> {
-        let mut out = Output::default();
+        let mut out = NodeOutput::default();
         self.handle_control(now, frame, &mut out);
         out.control
     }
 
     fn poll_frames(&mut self, now: Duration) -> Vec<TestFrame> {
-        let mut out = Output::default();
+        let mut out = NodeOutput::default();
         self.poll(now, &mut out);
         out.control
     }

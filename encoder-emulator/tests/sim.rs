@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use bus::{Bus, Frame};
 use embedded_can::StandardId;
-use emulator::Truth;
+use emulator::TruthSource;
 use emulator::testing::{SimRig, classic};
 use encoder_emulator::EncoderReport;
 use protocol::plant_link::PlantState;
@@ -15,7 +15,7 @@ type Rig = SimRig<EncoderReport>;
 
 /// Start the emulator on fresh buses, taking the truth from the plant link.
 fn start(config: Config) -> Rig {
-    SimRig::start(encoder_emulator::node(&config).unwrap(), Truth::Link)
+    SimRig::start(encoder_emulator::node(&config).unwrap(), TruthSource::Link)
 }
 
 /// Publish a plant state as the drive would.

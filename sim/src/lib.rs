@@ -20,12 +20,12 @@ use std::time::Duration;
 use bus::sim::{SimBus, SimConfig, SimFaults, TapRecord};
 use bus::{Frame, Timestamp};
 use emulator::truth::SamplingHub;
-use emulator::{RunError, Truth, serve};
+use emulator::{RunError, TruthSource, serve};
 use protocol::plant_link::PlantState;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::summary::{Sample, Summary, summarize};
+use crate::summary::{RunSummary, Sample, summarize};
 use controller::control::supervisor::StopCause;
 use controller::master::{MasterError, RxCounters};
 use controller::node::{self, RunOptions};
@@ -77,7 +77,7 @@ pub struct SimOutcome {
     /// The true plant state at every published physics step, with its time.
     pub truth: Vec<(Timestamp, PlantState)>,
     /// Figures of merit from the true states at the controller's samples.
-    pub summary: Summary,
+    pub summary: RunSummary,
     /// Name of the control bus (for the candump log).
     pub control_bus: String,
     /// Load of the control bus over the run (fraction of bus time busy).
@@ -300,8 +300,8 @@ fn emulator(
 ) -> impl Future<Output = Result<(), String>> + Send + 'static {
     let (control_port, plant_port) = (control.port(name), plant_link.port(name));
     let truth = match who {
-        Emulator::Drive => Truth::Serve(hub.serve()),
-        Emulator::Encoders => Truth::Sample(hub.sampler()),
+        Emulator::Drive => TruthSource::Serve(hub.serve()),
+        Emulator::Encoders => TruthSource::Sample(hub.sampler()),
     };
     async move {
         let served = match who {
@@ -345,7 +345,7 @@ fn summarize_truth(
     t0: Option<Duration>,
     epoch: Duration,
     plan: &Plan,
-) -> Summary {
+) -> RunSummary {
     let samples: Vec<Sample> = rows
         .iter()
         .filter(|r| matches!(r.phase, Phase::Balancing | Phase::SwingUp))

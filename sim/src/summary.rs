@@ -25,7 +25,7 @@ pub struct Sample {
 
 /// The figures of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Summary {
+pub struct RunSummary {
     /// Samples considered.
     pub samples: usize,
     /// Duration covered, in s.
@@ -56,9 +56,9 @@ pub struct Summary {
 ///
 /// "After settling" means after the step has settled when there is a step, otherwise the second
 /// half of the run.
-pub fn summarize(samples: &[Sample], period_s: f64) -> Summary {
+pub fn summarize(samples: &[Sample], period_s: f64) -> RunSummary {
     let Some(last) = samples.last() else {
-        return Summary {
+        return RunSummary {
             samples: 0,
             duration_s: 0.0,
             step_time_s: None,
@@ -130,7 +130,7 @@ pub fn summarize(samples: &[Sample], period_s: f64) -> Summary {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
             (lo.min(s.position), hi.max(s.position))
         });
-    Summary {
+    RunSummary {
         samples: samples.len(),
         duration_s: last.t - first.t,
         step_time_s: step.map(|(_, t, _)| t),
@@ -146,7 +146,7 @@ pub fn summarize(samples: &[Sample], period_s: f64) -> Summary {
     }
 }
 
-impl std::fmt::Display for Summary {
+impl std::fmt::Display for RunSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let opt = |v: Option<f64>, unit: &str| match v {
             Some(v) => format!("{v:.3}{unit}"),

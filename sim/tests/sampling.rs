@@ -8,7 +8,7 @@ use bus::Bus;
 use bus::sim::{SimBus, SimConfig, SimPort};
 use emulator::testing::{classic, scripted_command};
 use emulator::truth::SamplingHub;
-use emulator::{Truth, serve};
+use emulator::{TruthSource, serve};
 use rig::Config;
 use tokio::sync::watch;
 use tokio::time::{Instant, sleep_until, timeout};
@@ -39,8 +39,11 @@ async fn readings(wiring: Wiring) -> Vec<(u32, Vec<u8>)> {
     let mut master: SimPort = control.port("controller");
     let hub = SamplingHub::new();
     let (drive_truth, encoder_truth) = match wiring {
-        Wiring::Hub { .. } => (Truth::Serve(hub.serve()), Truth::Sample(hub.sampler())),
-        Wiring::PlantLink => (Truth::Link, Truth::Link),
+        Wiring::Hub { .. } => (
+            TruthSource::Serve(hub.serve()),
+            TruthSource::Sample(hub.sampler()),
+        ),
+        Wiring::PlantLink => (TruthSource::Link, TruthSource::Link),
     };
     let (stop, stopped) = watch::channel(false);
     let until_stopped = |mut rx: watch::Receiver<bool>| async move {

@@ -183,12 +183,12 @@ pub fn position_value(record: &Record) -> Option<i32> {
 
 /// Ground truth from the plant link, at the kernel receive time of its frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Truth {
+pub struct TruthSample {
     pub time: Duration,
     pub state: PlantState,
 }
 
-impl Truth {
+impl TruthSample {
     /// Cart position [m].
     pub fn cart_m(&self) -> f64 {
         self.state.position[0]
@@ -210,11 +210,11 @@ impl Truth {
 /// # Panics
 /// A plant state frame does not decode (the plant link is the project's own; a bad frame is a
 /// bug).
-pub fn truth(log: &Log) -> Vec<Truth> {
+pub fn truth(log: &Log) -> Vec<TruthSample> {
     log.records
         .iter()
         .filter(|r| r.is(PLANT_STATE))
-        .map(|r| Truth {
+        .map(|r| TruthSample {
             time: r.time,
             state: PlantState::from_bytes(&r.data)
                 .unwrap_or_else(|e| panic!("bad plant state frame {r}: {e:?}")),

@@ -15,7 +15,7 @@ use std::time::Duration;
 use anyhow::anyhow;
 use serde::Serialize;
 use timing::report::format_id;
-use timing::{AnalysisConfig, Analyzer, CycleSpec, Report, TimeFormat};
+use timing::{AnalysisConfig, Analyzer, CycleSpec, TimeFormat, TimingReport};
 
 use super::Failure;
 use crate::plot::{self, Bars, Panel, Series, Style};
@@ -167,7 +167,7 @@ pub struct Check {
 #[derive(Serialize)]
 struct JsonOutput<'a> {
     #[serde(flatten)]
-    report: &'a Report,
+    report: &'a TimingReport,
     checks: &'a [Check],
 }
 
@@ -264,7 +264,7 @@ pub(crate) fn open_input(path: &Path) -> Result<Box<dyn Read>, Failure> {
 }
 
 /// Analyses the whole input.
-fn analyse(path: &Path, config: AnalysisConfig) -> Result<Report, Failure> {
+fn analyse(path: &Path, config: AnalysisConfig) -> Result<TimingReport, Failure> {
     let mut input = open_input(path)?;
     let mut analyzer = Analyzer::new(config);
     let mut buffer = vec![0u8; 256 * 1024];
@@ -282,7 +282,7 @@ fn analyse(path: &Path, config: AnalysisConfig) -> Result<Report, Failure> {
 }
 
 /// Measures the report against the limits given.
-pub fn checks(report: &Report, args: &Args) -> Vec<Check> {
+pub fn checks(report: &TimingReport, args: &Args) -> Vec<Check> {
     let mut checks = Vec::new();
     if let Some(limit) = args.max_latency {
         let limit_us = limit.as_secs_f64() * 1e6;
@@ -378,7 +378,7 @@ pub fn checks(report: &Report, args: &Args) -> Vec<Check> {
 }
 
 /// The figure of `--plot`: latency histograms, SYNC lateness over time, load per second.
-fn figure(report: &Report) -> Vec<Panel> {
+fn figure(report: &TimingReport) -> Vec<Panel> {
     let t0 = report.input.first_s.unwrap_or(0.0);
     let mut latency = Panel::new("Latency SYNC → message", "latency (µs)", "cycles");
     let mut lateness = Panel::new(

@@ -20,7 +20,7 @@ pub struct Gains {
 
 /// What the law produced this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Output {
+pub struct LawOutput {
     /// The command after saturation.
     pub u: f64,
     /// The command before saturation.
@@ -59,7 +59,7 @@ impl Law {
     }
 
     /// The command for the estimate `x` and the reference state `reference`.
-    pub fn compute(&mut self, x: &DVector<f64>, reference: &DVector<f64>) -> Output {
+    pub fn compute(&mut self, x: &DVector<f64>, reference: &DVector<f64>) -> LawOutput {
         self.error.copy_from(x);
         self.error -= reference;
         let error = &self.error;
@@ -76,7 +76,7 @@ impl Law {
             self.integral += error[self.position_index] * self.sample_period_s;
         }
         self.in_flight = u;
-        Output {
+        LawOutput {
             u,
             unsaturated,
             saturated,

@@ -5,7 +5,7 @@
 //! parameter types — and any LTI plant from TOML), eigenvalues,
 //! controllability/observability and their numerical rank, ZOH discretisation with whole or
 //! fractional input delay, CARE/DARE solvers that never invert A, LQR, DLQR, LQI and
-//! steady-state Kalman gains, and the [`Report`] the `controller design` command prints.
+//! steady-state Kalman gains, and the [`DesignReport`] the `controller design` command prints.
 //!
 //! Never: reads a clock, does I/O, or panics on bad input. Every failure is a [`DesignError`]
 //! whose message names the problem; no function returns NaN in place of an error.
@@ -55,7 +55,9 @@ pub use linalg::{Rank, ctrb, eigenvalues, expm, obsv, rank, spectral_abscissa, s
 pub use lqr::{
     ContinuousKalman, Kalman, Lqr, dlqi, dlqr, kalman_continuous, kalman_discrete, lqi, lqr,
 };
-pub use report::{DesignOptions, Gain, ParameterEntry, Report, SweepRow, format_number, report};
+pub use report::{
+    DesignOptions, DesignReport, Gain, ParameterEntry, SweepRow, format_number, report,
+};
 pub use riccati::{Riccati, care, care_residual, dare, dare_residual};
 
 /// Re-exported so callers need not name nalgebra's version.

@@ -1,4 +1,4 @@
-//! One design run for the CLI: a serialisable [`Report`] built by [`report`] from
+//! One design run for the CLI: a serialisable [`DesignReport`] built by [`report`] from
 //! [`DesignOptions`], and its text layout (like the source documents': A, B, eigenvalues, ranks,
 //! gains, closed-loop eigenvalues, F, G).
 
@@ -70,7 +70,7 @@ pub struct SweepRow {
 
 /// Everything `controller design` prints.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Report {
+pub struct DesignReport {
     pub plant: String,
     pub description: String,
     pub parameters: Vec<ParameterEntry>,
@@ -177,7 +177,7 @@ fn check_weight(what: &str, m: &DMatrix<f64>, size: usize, definite: bool) -> Re
 ///
 /// # Errors
 /// `Dimension`, `NotSymmetric`, `QNotPsd`, `RNotPd`, `SampleTime` or `Parameter`.
-pub fn report(plant: &Plant, options: &DesignOptions) -> Result<Report> {
+pub fn report(plant: &Plant, options: &DesignOptions) -> Result<DesignReport> {
     let n = plant.n_states();
     let m = plant.n_inputs();
     let q = options.q.clone().unwrap_or_else(|| plant.default_q.clone());
@@ -220,7 +220,7 @@ pub fn report(plant: &Plant, options: &DesignOptions) -> Result<Report> {
     let qp = obsv(&plant.a, &plant.c)?;
     let qp_rank = rank(&qp)?;
 
-    let mut out = Report {
+    let mut out = DesignReport {
         plant: plant.name.clone(),
         description: plant.description.clone(),
         parameters: plant
@@ -367,7 +367,7 @@ pub fn report(plant: &Plant, options: &DesignOptions) -> Result<Report> {
     Ok(out)
 }
 
-impl Report {
+impl DesignReport {
     /// Failures of the designs that were asked for. The base-Q designs do not count when a
     /// sweep was given (the sweep replaces Q₁₁ and Q₂₂, so the base Q may be incomplete).
     pub fn failures(&self) -> Vec<String> {
@@ -472,7 +472,7 @@ fn format_weight(m: &[Vec<f64>]) -> String {
     }
 }
 
-impl fmt::Display for Report {
+impl fmt::Display for DesignReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mut out = String::new();
         let _ = writeln!(out, "plant: {} — {}", self.plant, self.description);

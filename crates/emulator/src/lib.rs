@@ -3,10 +3,10 @@
 //!
 //! - [`Node`] — the one interface both emulators implement: boot, handle a frame, poll the
 //!   timers, the next deadline, shut down; time is an argument, and every call appends what it
-//!   produced to one [`Output`] (control-bus frames, plant-link states, events).
+//!   produced to one [`NodeOutput`] (control-bus frames, plant-link states, events).
 //! - [`serve`] — the one node loop over the control bus and the plant link: receive filters,
 //!   the time base, timers, frames in timestamp order, sends with throttled warnings, the
-//!   [`Summary`] at exit, [`RunError`] when a bus fails for good.
+//!   [`ServeSummary`] at exit, [`RunError`] when a bus fails for good.
 //! - [`truth`] — how the true plant state reaches the encoders: the plant link between
 //!   processes, or an explicit in-process handle that the simulated rig wires between the
 //!   drive and the encoders ([`truth::SamplingHub`]).
@@ -25,7 +25,7 @@ mod serve;
 pub mod testing;
 pub mod truth;
 
-pub use node::{Event, Node, Output};
+pub use node::{Event, Node, NodeOutput};
 pub use program::{Program, main};
-pub use serve::{RunError, SEND_WARNING_INTERVAL, SendWarnings, Summary, serve};
-pub use truth::Truth;
+pub use serve::{RunError, SEND_WARNING_INTERVAL, SendWarnings, ServeSummary, serve};
+pub use truth::TruthSource;

@@ -8,7 +8,7 @@ use protocol::plant_link::PlantState;
 
 /// What one node call produced, in order. A loop reuses one output for every call.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Output<F = Frame> {
+pub struct NodeOutput<F = Frame> {
     /// Frames for the control bus.
     pub control: Vec<F>,
     /// True plant states for the plant link, each with the node time it belongs to.
@@ -17,9 +17,9 @@ pub struct Output<F = Frame> {
     pub events: Vec<Event>,
 }
 
-impl<F> Default for Output<F> {
+impl<F> Default for NodeOutput<F> {
     fn default() -> Self {
-        Output {
+        NodeOutput {
             control: Vec::new(),
             plant_link: Vec::new(),
             events: Vec::new(),
@@ -27,7 +27,7 @@ impl<F> Default for Output<F> {
     }
 }
 
-impl<F> Output<F> {
+impl<F> NodeOutput<F> {
     /// Empty, keeping the buffers.
     pub fn clear(&mut self) {
         self.control.clear();
@@ -74,24 +74,24 @@ pub trait Node {
     }
 
     /// Power on at `now`: the boot-up messages.
-    fn boot(&mut self, now: Duration, out: &mut Output);
+    fn boot(&mut self, now: Duration, out: &mut NodeOutput);
 
     /// Process a control-bus frame received at `now`.
-    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut Output);
+    fn handle(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput);
 
     /// Process a plant-link frame received at `now`.
-    fn handle_plant_link(&mut self, now: Duration, frame: &Frame, out: &mut Output) {
+    fn handle_plant_link(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput) {
         let _ = (now, frame, out);
     }
 
     /// Run the timers due at `now`.
-    fn poll(&mut self, now: Duration, out: &mut Output);
+    fn poll(&mut self, now: Duration, out: &mut NodeOutput);
 
     /// When [`Node::poll`] must next run; `None` while no timer runs.
     fn next_deadline(&self) -> Option<Duration>;
 
     /// Power down at `now`: the last words.
-    fn shutdown(&mut self, now: Duration, out: &mut Output) {
+    fn shutdown(&mut self, now: Duration, out: &mut NodeOutput) {
         let _ = (now, out);
     }
 
@@ -99,8 +99,8 @@ pub trait Node {
     fn report(&self) -> Self::Report;
 
     /// The node owns the plant, and samplers in the same process ask it for the state at
-    /// their instants ([`crate::Truth::Serve`]): step the physics only when a call comes (a
-    /// frame, a timer, a sampler's request) and publish the newest state at every call, so
+    /// their instants ([`crate::TruthSource::Serve`]): step the physics only when a call comes
+    /// (a frame, a timer, a sampler's request) and publish the newest state at every call, so
     /// that the state at a sampling instant is the one a call at that instant published.
     fn step_on_demand(&mut self) {}
 

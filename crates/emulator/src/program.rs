@@ -3,7 +3,8 @@
 //! the interfaces given on the command line, the two SocketCAN buses (the plant link in CAN FD
 //! mode), SIGINT/SIGTERM as the node's shutdown, tracing to stderr, and the exit codes:
 //! 0 success, 1 runtime failure, 2 bad usage or configuration (one line on stderr naming the
-//! offending value). Separate processes: the truth travels on the plant link ([`Truth::Link`]).
+//! offending value). Separate processes: the truth travels on the plant link
+//! ([`TruthSource::Link`]).
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -15,7 +16,7 @@ use bus::AnyBus;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use rig::{Config, ConfigError};
 
-use crate::{Node, Truth, serve};
+use crate::{Node, TruthSource, serve};
 
 /// The name and the one-line description `--help` shows.
 #[derive(Debug, Clone, Copy)]
@@ -117,7 +118,7 @@ fn real_main<N: Node>(
         let shutdown = shutdown_signal()
             .context("cannot install the SIGINT/SIGTERM handlers")
             .map_err(runtime)?;
-        serve(node, control, plant_link, Truth::Link, shutdown)
+        serve(node, control, plant_link, TruthSource::Link, shutdown)
             .await
             .map(|_| ())
             .map_err(|e| runtime(e.into()))

@@ -16,8 +16,8 @@ use protocol::plant_link::PLANT_STATE_ID;
 use rig::ConfigError;
 use tokio::time::{Instant, sleep_until};
 
-use crate::node::{Node, Output};
-use crate::truth::{PlantSampler, PlantServer, Truth};
+use crate::node::{Node, NodeOutput};
+use crate::truth::{PlantSampler, PlantServer, TruthSource};
 
 /// Why [`serve`] stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -38,7 +38,7 @@ pub enum RunError {
 
 /// What a run did, for the log at exit.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Summary<R> {
+pub struct ServeSummary<R> {
     /// What the node counted.
     pub report: R,
     /// Frames sent on the control bus.
@@ -137,7 +137,7 @@ struct Io<C, P> {
     /// Node calls have run up to this instant.
     reached: Timestamp,
     /// One output for every call: its buffers are reused.
-    out: Output,
+    out: NodeOutput,
     frames_sent: u64,
     plant_states_sent: u64,
     bus_errors: u64,
@@ -159,7 +159,7 @@ impl<C: Bus, P: Bus> Io<C, P> {
         &mut self,
         node: &mut N,
         now: Duration,
-        f: impl FnOnce(&mut N, Duration, &mut Output),
+        f: impl FnOnce(&mut N, Duration, &mut NodeOutput),
     ) -> Result<(), RunError> {
         self.out.clear();
         f(node, now, &mut self.out);
@@ -314,9 +314,9 @@ async fn requested(server: &mut Option<PlantServer>) -> Timestamp {
 /// fails for good.
 ///
 /// Frames of the two buses are handled in timestamp order: the plant states stamped up to a
-/// control frame are taken before it, a later one only after. With [`Truth::Serve`] the node
-/// steps on demand and answers the hub's samplers; with [`Truth::Sample`] it takes the truth
-/// from the hub at each sampling instant and listens to nothing on the plant link.
+/// control frame are taken before it, a later one only after. With [`TruthSource::Serve`] the
+/// node steps on demand and answers the hub's samplers; with [`TruthSource::Sample`] it takes
+/// the truth from the hub at each sampling instant and listens to nothing on the plant link.
 ///
 /// # Errors
 /// [`RunError::Bus`] when a bus is closed or refuses the filters. Other bus errors are
@@ -325,13 +325,13 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
     mut node: N,
     control: C,
     plant_link: P,
-    truth: Truth,
+    truth: TruthSource,
     shutdown: impl Future<Output = ()>,
-) -> Result<Summary<N::Report>, RunError> {
+) -> Result<ServeSummary<N::Report>, RunError> {
     let (server, sampler) = match truth {
-        Truth::Link => (None, None),
-        Truth::Serve(server) => (Some(server), None),
-        Truth::Sample(sampler) => (None, Some(sampler)),
+        TruthSource::Link => (None, None),
+        TruthSource::Serve(server) => (Some(server), None),
+        TruthSource::Sample(sampler) => (None, Some(sampler)),
     };
     if server.is_some() {
         node.step_on_demand();
@@ -356,7 +356,7 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
         sampled: None,
         t0,
         reached: t0,
-        out: Output::default(),
+        out: NodeOutput::default(),
         frames_sent: 0,
         plant_states_sent: 0,
         bus_errors: 0,
@@ -437,7 +437,7 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
     // A bus that is already gone cannot take the last words; the summary still counts.
     let now = io.now();
     let _ = io.call(&mut node, now, N::shutdown).await;
-    let summary = Summary {
+    let summary = ServeSummary {
         report: node.report(),
         frames_sent: io.frames_sent,
         send_failures: io.control_warnings.failures(),

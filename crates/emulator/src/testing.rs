@@ -10,7 +10,7 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, timeout};
 
-use crate::{Node, RunError, Summary, Truth, serve};
+use crate::{Node, RunError, ServeSummary, TruthSource, serve};
 
 /// A classic frame with a standard identifier.
 ///
@@ -44,13 +44,13 @@ pub struct SimRig<R> {
     /// When the node started.
     pub start: Instant,
     stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<Summary<R>, RunError>>,
+    task: JoinHandle<Result<ServeSummary<R>, RunError>>,
 }
 
 impl<R: Send + 'static> SimRig<R> {
     /// Serve `node` with `truth` on a 1 Mbit/s control bus `vcan0` and an ideal CAN FD plant
     /// link `vcan1`, in a task of its own.
-    pub fn start<N>(node: N, truth: Truth) -> SimRig<R>
+    pub fn start<N>(node: N, truth: TruthSource) -> SimRig<R>
     where
         N: Node<Report = R> + Send + 'static,
     {
@@ -114,7 +114,7 @@ impl<R: Send + 'static> SimRig<R> {
     ///
     /// # Panics
     /// It does not stop within 1 s or stops with an error.
-    pub async fn stop(mut self) -> Summary<R> {
+    pub async fn stop(mut self) -> ServeSummary<R> {
         self.request_stop();
         timeout(Duration::from_secs(1), self.task)
             .await

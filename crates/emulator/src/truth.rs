@@ -2,7 +2,7 @@
 //!
 //! Between processes (SocketCAN) it travels on the plant link: the drive steps its physics on
 //! a timer and publishes every `drive.plant_state_every`-th state; the encoders take what
-//! arrives and extrapolate from it ([`Truth::Link`]).
+//! arrives and extrapolate from it ([`TruthSource::Link`]).
 //!
 //! In one process (the simulated rig) the harness wires a [`SamplingHub`] between the drive
 //! and the encoders: the drive steps its physics only when a call comes, and an encoder that is
@@ -24,7 +24,7 @@ use protocol::plant_link::PlantState;
 
 /// Where a node's true plant state comes from, or goes to besides the plant link.
 #[derive(Debug, Default)]
-pub enum Truth {
+pub enum TruthSource {
     /// Only the plant link carries it (separate processes).
     #[default]
     Link,

@@ -23,6 +23,6 @@ pub mod pdo;
 pub mod sdo;
 
 pub use comm::{CommunicationConfig, Identity, insert_communication_objects};
-pub use node::{Counters, Disposition, Event, Events, Output, Slave, Written};
+pub use node::{Disposition, Event, Events, Slave, SlaveCounters, SlaveOutput, Written};
 pub use od::{Access, DataType, Dictionary, Entry, ObjectDictionary, OdError, Slot, Value};
 pub use protocol::heartbeat::{NmtState, Reset};

@@ -97,7 +97,7 @@ pub use crate::pdo::Written;
 
 /// Frames to send and events for the application, from one call.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Output<F> {
+pub struct SlaveOutput<F> {
     /// Frames to send, in order.
     pub frames: Vec<F>,
     /// Events, in order.
@@ -106,9 +106,9 @@ pub struct Output<F> {
     pub disposition: Disposition,
 }
 
-impl<F> Default for Output<F> {
+impl<F> Default for SlaveOutput<F> {
     fn default() -> Self {
-        Output {
+        SlaveOutput {
             frames: Vec::new(),
             events: Events::new(),
             disposition: Disposition::NotMine,
@@ -116,24 +116,24 @@ impl<F> Default for Output<F> {
     }
 }
 
-impl<F> Output<F> {
+impl<F> SlaveOutput<F> {
     /// Append another output's frames and events (keeps this disposition).
-    pub fn extend(&mut self, other: Output<F>) {
+    pub fn extend(&mut self, other: SlaveOutput<F>) {
         self.frames.extend(other.frames);
         self.events.extend(other.events);
     }
 
-    fn with(disposition: Disposition) -> Output<F> {
-        Output {
+    fn with(disposition: Disposition) -> SlaveOutput<F> {
+        SlaveOutput {
             disposition,
-            ..Output::default()
+            ..SlaveOutput::default()
         }
     }
 }
 
 /// What the slave counted: frames it refused or could not serve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counters {
+pub struct SlaveCounters {
     /// Frames for this slave that failed to decode.
     pub malformed: u64,
     /// Frames for this slave not processed in the present NMT state.
@@ -189,7 +189,7 @@ pub struct Slave<D> {
     last_payloads: RefCell<[Option<pdo::Payload>; MAX_PDOS as usize]>,
     /// The SDO server and its transfer in progress.
     sdo: sdo::Server,
-    counters: Counters,
+    counters: SlaveCounters,
     /// [`Slave::next_deadline`] as last computed; forgotten by every call that may move a timer.
     deadline: Cell<Option<Option<Duration>>>,
 }
@@ -313,7 +313,7 @@ impl<D: ObjectDictionary> Slave<D> {
             on_change: false,
             last_payloads: RefCell::new(Default::default()),
             sdo: sdo::Server::default(),
-            counters: Counters::default(),
+            counters: SlaveCounters::default(),
             deadline: Cell::new(None),
         }
     }
@@ -341,7 +341,7 @@ impl<D: ObjectDictionary> Slave<D> {
     }
 
     /// Return the counters.
-    pub fn counters(&self) -> Counters {
+    pub fn counters(&self) -> SlaveCounters {
         self.counters
     }
 
@@ -351,15 +351,15 @@ impl<D: ObjectDictionary> Slave<D> {
     }
 
     /// Send the boot-up message and enter pre-operational.
-    pub fn boot<F: Frame>(&mut self, now: Duration) -> Output<F> {
+    pub fn boot<F: Frame>(&mut self, now: Duration) -> SlaveOutput<F> {
         self.deadline.set(None);
-        let mut out = Output::default();
+        let mut out = SlaveOutput::default();
         let from = self.state;
         self.boot_into(now, from, &mut out);
         out
     }
 
-    fn boot_into<F: Frame>(&mut self, now: Duration, from: NmtState, out: &mut Output<F>) {
+    fn boot_into<F: Frame>(&mut self, now: Duration, from: NmtState, out: &mut SlaveOutput<F>) {
         out.frames.push(
             HeartbeatRepr {
                 node: self.node,
@@ -404,7 +404,13 @@ impl<D: ObjectDictionary> Slave<D> {
             .collect()
     }
 
-    fn set_state<F>(&mut self, now: Duration, to: NmtState, from: NmtState, out: &mut Output<F>) {
+    fn set_state<F>(
+        &mut self,
+        now: Duration,
+        to: NmtState,
+        from: NmtState,
+        out: &mut SlaveOutput<F>,
+    ) {
         self.state = to;
         if from != to {
             if to == NmtState::Operational {
@@ -428,10 +434,10 @@ impl<D: ObjectDictionary> Slave<D> {
     }
 
     /// Process one received frame.
-    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+    pub fn handle_frame<F: Frame>(&mut self, now: Duration, frame: &F) -> SlaveOutput<F> {
         self.deadline.set(None);
         let Ok(cob) = frame_cob_id(frame) else {
-            return Output::default();
+            return SlaveOutput::default();
         };
         if cob == CobId::NMT {
             return self.handle_nmt(now, frame);
@@ -446,32 +452,32 @@ impl<D: ObjectDictionary> Slave<D> {
             if self.consumer.monitors(node) {
                 return self.handle_heartbeat(now, frame);
             }
-            return Output::default();
+            return SlaveOutput::default();
         }
         if let Some(pdo) = self.rpdo_for(cob) {
             return self.handle_rpdo(now, pdo, frame);
         }
-        Output::default()
+        SlaveOutput::default()
     }
 
-    fn malformed<F>(&mut self) -> Output<F> {
+    fn malformed<F>(&mut self) -> SlaveOutput<F> {
         self.counters.malformed += 1;
-        Output::with(Disposition::Malformed)
+        SlaveOutput::with(Disposition::Malformed)
     }
 
-    fn ignored<F>(&mut self) -> Output<F> {
+    fn ignored<F>(&mut self) -> SlaveOutput<F> {
         self.counters.ignored_in_state += 1;
-        Output::with(Disposition::IgnoredInState)
+        SlaveOutput::with(Disposition::IgnoredInState)
     }
 
-    fn handle_nmt<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+    fn handle_nmt<F: Frame>(&mut self, now: Duration, frame: &F) -> SlaveOutput<F> {
         let Ok(nmt) = NmtRepr::from_frame(frame) else {
             return self.malformed();
         };
         if nmt.target.is_some_and(|node| node != self.node) {
-            return Output::default();
+            return SlaveOutput::default();
         }
-        let mut out = Output::with(Disposition::Consumed);
+        let mut out = SlaveOutput::with(Disposition::Consumed);
         if let NmtCommand::Unknown(_) = nmt.command {
             self.counters.unknown_nmt += 1;
             return out;
@@ -502,14 +508,14 @@ impl<D: ObjectDictionary> Slave<D> {
         }
     }
 
-    fn handle_sync<F: Frame>(&mut self, frame: &F) -> Output<F> {
+    fn handle_sync<F: Frame>(&mut self, frame: &F) -> SlaveOutput<F> {
         let Ok(sync) = SyncRepr::from_frame_on(frame, self.sync_cob_id()) else {
             return self.malformed();
         };
         if !self.state.sdo_allowed() {
             return self.ignored();
         }
-        let mut out = Output::with(Disposition::Consumed);
+        let mut out = SlaveOutput::with(Disposition::Consumed);
         out.events.push(Event::Sync {
             counter: sync.counter,
         });
@@ -534,7 +540,7 @@ impl<D: ObjectDictionary> Slave<D> {
         out
     }
 
-    fn handle_sdo<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+    fn handle_sdo<F: Frame>(&mut self, now: Duration, frame: &F) -> SlaveOutput<F> {
         if !self.state.sdo_allowed() {
             return self.ignored();
         }
@@ -542,7 +548,7 @@ impl<D: ObjectDictionary> Slave<D> {
             return self.malformed();
         }
         let data = frame.data();
-        let mut out = Output::with(Disposition::Consumed);
+        let mut out = SlaveOutput::with(Disposition::Consumed);
         let command = match ClientCommand::from_bytes(data) {
             Ok(command) => command,
             Err(_) => {
@@ -577,7 +583,7 @@ impl<D: ObjectDictionary> Slave<D> {
         out
     }
 
-    fn respond<F: Frame>(&mut self, response: ServerCommand, out: &mut Output<F>) {
+    fn respond<F: Frame>(&mut self, response: ServerCommand, out: &mut SlaveOutput<F>) {
         self.counters.sdo_requests += 1;
         if matches!(response, ServerCommand::Abort { .. }) {
             self.counters.sdo_aborts += 1;
@@ -596,11 +602,11 @@ impl<D: ObjectDictionary> Slave<D> {
         }
     }
 
-    fn handle_heartbeat<F: Frame>(&mut self, now: Duration, frame: &F) -> Output<F> {
+    fn handle_heartbeat<F: Frame>(&mut self, now: Duration, frame: &F) -> SlaveOutput<F> {
         let Ok(heartbeat) = HeartbeatRepr::from_frame(frame) else {
             return self.malformed();
         };
-        let mut out = Output::with(Disposition::Consumed);
+        let mut out = SlaveOutput::with(Disposition::Consumed);
         match self
             .consumer
             .on_heartbeat(now, heartbeat.node, heartbeat.state)
@@ -623,7 +629,7 @@ impl<D: ObjectDictionary> Slave<D> {
         })
     }
 
-    fn handle_rpdo<F: Frame>(&mut self, now: Duration, n: u16, frame: &F) -> Output<F> {
+    fn handle_rpdo<F: Frame>(&mut self, now: Duration, n: u16, frame: &F) -> SlaveOutput<F> {
         if !self.state.pdo_allowed() {
             return self.ignored();
         }
@@ -634,7 +640,7 @@ impl<D: ObjectDictionary> Slave<D> {
             .params
             .mapping(&self.od, Direction::Receive, n)
             .and_then(|mapping| pdo::unpack(&mut self.od, &mapping, frame.data()));
-        let mut out = Output::with(Disposition::Consumed);
+        let mut out = SlaveOutput::with(Disposition::Consumed);
         match result {
             Ok(written) => {
                 if let Some(r) = self.rpdos.iter_mut().find(|r| r.pdo == n) {
@@ -689,9 +695,9 @@ impl<D: ObjectDictionary> Slave<D> {
 
     /// Run the timers: heartbeat producer and consumer, TPDO event timers, RPDO deadlines.
     /// Before [`Slave::boot`] this boots the node.
-    pub fn poll<F: Frame>(&mut self, now: Duration) -> Output<F> {
+    pub fn poll<F: Frame>(&mut self, now: Duration) -> SlaveOutput<F> {
         self.deadline.set(None);
-        let mut out = Output::default();
+        let mut out = SlaveOutput::default();
         if self.state == NmtState::BootUp {
             self.boot_into(now, NmtState::BootUp, &mut out);
         }

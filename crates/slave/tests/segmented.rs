@@ -12,7 +12,7 @@ use protocol::sdo::client::{ClientTransfer, Step, TransferError};
 use protocol::sdo::{AbortCode, ClientCommand, SegmentData, ServerCommand};
 use slave::sdo::SERVER_TIMEOUT;
 use slave::{
-    CommunicationConfig, Dictionary, Entry, Identity, Output, Slave, Value,
+    CommunicationConfig, Dictionary, Entry, Identity, Slave, SlaveOutput, Value,
     insert_communication_objects,
 };
 
@@ -54,7 +54,7 @@ fn slave() -> Slave<Dictionary> {
     .insert(NAME, Entry::visible_string(Access::Const, DEVICE_NAME))
     .insert(GAIN, Entry::rw(Value::U32(7)));
     let mut slave = Slave::new(node(), od);
-    let _: Output<TestFrame> = slave.boot(ms(0));
+    let _: SlaveOutput<TestFrame> = slave.boot(ms(0));
     slave
 }
 
@@ -173,9 +173,9 @@ fn the_server_times_out_a_silent_client() {
         panic!("segmented upload expected");
     };
     assert_eq!(slave.next_deadline(), Some(ms(10) + SERVER_TIMEOUT));
-    let out: Output<TestFrame> = slave.poll(ms(10) + SERVER_TIMEOUT);
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(10) + SERVER_TIMEOUT);
     assert!(out.frames.is_empty(), "not before the deadline has passed");
-    let out: Output<TestFrame> = slave.poll(ms(11) + SERVER_TIMEOUT);
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(11) + SERVER_TIMEOUT);
     let abort = out.frames.first().map(|f| f.data().try_into().unwrap());
     assert_eq!(abort_of(abort), AbortCode::TIMEOUT);
     assert_eq!(slave.next_deadline(), None);
@@ -353,7 +353,7 @@ proptest! {
         for (i, request) in requests.iter().enumerate() {
             let _ = exchange(&mut slave, ms(i as u64), *request);
         }
-        let _: Output<TestFrame> = slave.poll(ms(100) + SERVER_TIMEOUT);
+        let _: SlaveOutput<TestFrame> = slave.poll(ms(100) + SERVER_TIMEOUT);
         prop_assert!(slave.next_deadline().is_none());
     }
 }

@@ -12,8 +12,8 @@ use slave::heartbeat::ConsumerEntry;
 use slave::od::MappingEntry;
 use slave::pdo::{self, Direction, PdoParams};
 use slave::{
-    CommunicationConfig, Dictionary, Disposition, Entry, Event, Identity, NmtState, Output, Reset,
-    Slave, Value, insert_communication_objects,
+    CommunicationConfig, Dictionary, Disposition, Entry, Event, Identity, NmtState, Reset, Slave,
+    SlaveOutput, Value, insert_communication_objects,
 };
 
 const NODE: u8 = 2;
@@ -88,7 +88,7 @@ fn dictionary() -> Dictionary {
 
 fn booted() -> Slave<Dictionary> {
     let mut slave = Slave::new(node(NODE), dictionary());
-    let _: Output<TestFrame> = slave.boot(ms(0));
+    let _: SlaveOutput<TestFrame> = slave.boot(ms(0));
     slave
 }
 
@@ -107,19 +107,19 @@ fn raw(frames: &[TestFrame]) -> Vec<(u16, Vec<u8>)> {
         .collect()
 }
 
-fn sdo(slave: &mut Slave<Dictionary>, now: Duration, request: [u8; 8]) -> Output<TestFrame> {
+fn sdo(slave: &mut Slave<Dictionary>, now: Duration, request: [u8; 8]) -> SlaveOutput<TestFrame> {
     slave.handle_frame(now, &frame(0x600 + u16::from(NODE), &request))
 }
 
 /// The one SDO response of an output, as bytes.
-fn response(out: &Output<TestFrame>) -> [u8; 8] {
+fn response(out: &SlaveOutput<TestFrame>) -> [u8; 8] {
     let frames = raw(&out.frames);
     assert_eq!(frames.len(), 1, "expected one response, got {frames:x?}");
     assert_eq!(frames[0].0, 0x580 + u16::from(NODE));
     frames[0].1.clone().try_into().unwrap()
 }
 
-fn abort_code(out: &Output<TestFrame>) -> u32 {
+fn abort_code(out: &SlaveOutput<TestFrame>) -> u32 {
     let r = response(out);
     assert_eq!(r[0], 0x80, "not an abort: {r:x?}");
     u32::from_le_bytes([r[4], r[5], r[6], r[7]])
@@ -149,7 +149,7 @@ fn upload(index: u16, sub: u8) -> [u8; 8] {
 fn boot_up_then_heartbeats() {
     let mut slave = Slave::new(node(NODE), dictionary());
     assert_eq!(slave.state(), NmtState::BootUp);
-    let out: Output<TestFrame> = slave.boot(ms(5));
+    let out: SlaveOutput<TestFrame> = slave.boot(ms(5));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x00])]);
     assert_eq!(
         out.events[..],
@@ -159,9 +159,9 @@ fn boot_up_then_heartbeats() {
         }]
     );
     assert_eq!(slave.next_deadline(), Some(ms(105)));
-    let out: Output<TestFrame> = slave.poll(ms(104));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(104));
     assert!(out.frames.is_empty());
-    let out: Output<TestFrame> = slave.poll(ms(105));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(105));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x7F])]);
     assert_eq!(slave.next_deadline(), Some(ms(205)));
 }
@@ -169,7 +169,7 @@ fn boot_up_then_heartbeats() {
 #[test]
 fn poll_boots_a_node_that_was_not_booted() {
     let mut slave = Slave::new(node(NODE), dictionary());
-    let out: Output<TestFrame> = slave.poll(ms(0));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(0));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x00])]);
     assert_eq!(slave.state(), NmtState::PreOperational);
 }
@@ -216,10 +216,10 @@ fn nmt_transitions() {
 fn heartbeat_reports_the_current_state() {
     let mut slave = booted();
     slave.handle_frame(ms(10), &frame(0x000, &[0x02, 0x00]));
-    let out: Output<TestFrame> = slave.poll(ms(100));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(100));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x04])]);
     slave.handle_frame(ms(110), &frame(0x000, &[0x01, 0x00]));
-    let out: Output<TestFrame> = slave.poll(ms(200));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(200));
     assert_eq!(raw(&out.frames), vec![(0x702, vec![0x05])]);
 }
 
@@ -309,7 +309,7 @@ fn the_next_deadline_follows_every_change() {
     slave.reconfigure(ms(3));
     assert_eq!(slave.next_deadline(), Some(ms(23)));
     // A heartbeat sent by `poll` moves the producer's deadline on.
-    let out: Output<TestFrame> = slave.poll(ms(23));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(23));
     assert_eq!(out.frames.len(), 1);
     assert_eq!(slave.next_deadline(), Some(ms(43)));
     // Over SDO, through `handle_frame`.
@@ -489,15 +489,15 @@ fn event_timer_tpdo() {
         assert_eq!(response(&sdo(&mut slave, ms(1), request))[0], 0x60);
     }
     // Nothing in pre-operational.
-    let out: Output<TestFrame> = slave.poll(ms(60));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(60));
     assert!(!out.events.contains(&Event::TpdoDue(1)));
     slave.handle_frame(ms(100), &frame(0x000, &[0x01, NODE]));
     // The heartbeat is due at 100 ms too; after it, the TPDO timer is next.
-    let _: Output<TestFrame> = slave.poll(ms(100));
+    let _: SlaveOutput<TestFrame> = slave.poll(ms(100));
     assert_eq!(slave.next_deadline(), Some(ms(150)));
     let mut due = Vec::new();
     for t in (100..=360).step_by(10) {
-        let out: Output<TestFrame> = slave.poll(ms(t));
+        let out: SlaveOutput<TestFrame> = slave.poll(ms(t));
         if out.events.contains(&Event::TpdoDue(1)) {
             due.push(t);
         }
@@ -540,14 +540,14 @@ fn rpdo_reception_and_deadline() {
     ));
     assert_eq!(slave.od().get(COMMAND), Some(Value::I16(300)));
     assert_eq!(slave.counters().rpdo_refused, 2);
-    let out: Output<TestFrame> = slave.poll(ms(40));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(40));
     assert!(out.events.is_empty());
-    let out: Output<TestFrame> = slave.poll(ms(41));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(41));
     assert_eq!(out.events[..], [Event::RpdoTimeout(1)]);
-    let out: Output<TestFrame> = slave.poll(ms(80));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(80));
     assert!(out.events.is_empty(), "reported once per gap");
     slave.handle_frame(ms(90), &rpdo);
-    let out: Output<TestFrame> = slave.poll(ms(121));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(121));
     assert_eq!(out.events[..], [Event::RpdoTimeout(1)]);
     // A new deadline written from the device side counts at once (the parameters are cached).
     slave
@@ -582,9 +582,9 @@ fn heartbeat_consumer_over_sdo() {
     let out = slave.handle_frame(ms(100), &hb);
     assert_eq!(out.disposition, Disposition::Consumed);
     assert!(out.events.is_empty());
-    let out: Output<TestFrame> = slave.poll(ms(450));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(450));
     assert!(!out.events.contains(&Event::HeartbeatLost(node(MASTER))));
-    let out: Output<TestFrame> = slave.poll(ms(451));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(451));
     assert!(out.events.contains(&Event::HeartbeatLost(node(MASTER))));
     assert!(slave.consumer().is_lost(node(MASTER)));
     let out = slave.handle_frame(ms(500), &hb);
@@ -618,13 +618,13 @@ fn consumer_configured_at_power_on_and_reset() {
     od.set_default(ObjectAddr::new(0x1016, 1), Value::U32(0x007F_0064))
         .unwrap();
     let mut slave = Slave::new(node(NODE), od);
-    let _: Output<TestFrame> = slave.boot(ms(0));
+    let _: SlaveOutput<TestFrame> = slave.boot(ms(0));
     slave.handle_frame(ms(10), &frame(0x77F, &[0x05]));
-    let out: Output<TestFrame> = slave.poll(ms(111));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(111));
     assert!(out.events.contains(&Event::HeartbeatLost(node(MASTER))));
     // After a communication reset monitoring waits for the first heartbeat again.
     slave.handle_frame(ms(120), &frame(0x000, &[0x82, 0x00]));
-    let out: Output<TestFrame> = slave.poll(ms(5000));
+    let out: SlaveOutput<TestFrame> = slave.poll(ms(5000));
     assert!(!out.events.contains(&Event::HeartbeatLost(node(MASTER))));
 }
 
@@ -688,7 +688,7 @@ proptest! {
             for f in &out.frames {
                 prop_assert!(f.data().len() <= 8);
             }
-            let _: Output<TestFrame> = slave.poll(now);
+            let _: SlaveOutput<TestFrame> = slave.poll(now);
         }
     }
 }

@@ -74,7 +74,7 @@ fn generate(path: &PathBuf, lines: usize) -> std::io::Result<()> {
     out.flush()
 }
 
-fn analyse(path: &PathBuf) -> (u64, timing::Report) {
+fn analyse(path: &PathBuf) -> (u64, timing::TimingReport) {
     let mut file = File::open(path).expect("open the generated log");
     let mut analyzer = Analyzer::new(AnalysisConfig::default());
     let mut buffer = vec![0u8; 256 * 1024];

@@ -1,4 +1,4 @@
-//! The streaming analyser: lines in, [`Report`] out.
+//! The streaming analyser: lines in, [`TimingReport`] out.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::Duration;
@@ -7,8 +7,8 @@ use crate::cycle::{CycleAnalyzer, CycleSpec};
 use crate::load::{self, Bitrates, FrameBits, LoadMeter};
 use crate::parse::{self, CanFrame, FrameKind, Iface, ParseError, Parsed, Record, TimeKind};
 use crate::report::{
-    CycleSection, DropExample, IdLoad, IdReport, IfaceReport, InputReport, Malformed, Report,
-    ResponseRow,
+    CycleSection, DropExample, IdLoad, IdReport, IfaceReport, InputReport, Malformed, ResponseRow,
+    TimingReport,
 };
 use crate::rta::{self, Message};
 use crate::stats::RelativeDistribution;
@@ -537,7 +537,7 @@ impl Analyzer {
     }
 
     /// Ends the input and computes the report.
-    pub fn finish(mut self) -> Report {
+    pub fn finish(mut self) -> TimingReport {
         let mut lines = std::mem::take(&mut self.lines);
         lines.finish(|line, too_long| self.split_line(line, too_long));
         if self.delta.is_none() {
@@ -574,7 +574,7 @@ impl Analyzer {
                 iface_report(state, &self.rates, cycle)
             })
             .collect();
-        Report {
+        TimingReport {
             input: self.input,
             bitrate: self.rates.nominal,
             data_bitrate: self.rates.data,

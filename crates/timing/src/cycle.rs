@@ -26,7 +26,9 @@ use std::time::Duration;
 use protocol::catalogue::Catalogue;
 use serde::Serialize;
 
-use crate::stats::{Decimator, Distribution, RelativeDistribution, SignedDistribution, Summary};
+use crate::stats::{
+    Decimator, Distribution, DistributionSummary, RelativeDistribution, SignedDistribution,
+};
 
 /// Which messages make up the control cycle.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -532,11 +534,11 @@ pub struct CycleReport {
     /// Grid slots without a SYNC (lost or never sent).
     pub skipped_slots: u64,
     /// Consecutive SYNC differences.
-    pub period_us: Option<Summary>,
+    pub period_us: Option<DistributionSummary>,
     /// Largest |period − Ts|.
     pub period_deviation_us: Option<f64>,
     /// Lateness against the ideal grid through the earliest SYNC.
-    pub lateness_us: Option<Summary>,
+    pub lateness_us: Option<DistributionSummary>,
     /// Peak-to-peak lateness (the SYNC jitter).
     pub jitter_us: Option<f64>,
     /// Slope of lateness over time: the SYNC clock's rate error against the log's clock.
@@ -567,7 +569,7 @@ pub struct StreamReport {
     /// Latencies over the configured limit (`None` without a limit).
     pub over_limit: Option<u64>,
     /// SYNC → first frame of the cycle.
-    pub latency_us: Option<Summary>,
+    pub latency_us: Option<DistributionSummary>,
     /// The worst latencies, worst first.
     pub worst: Vec<CycleRef>,
     /// The first cycles in which the message was missing.

@@ -3,7 +3,8 @@
 //! The crate owns the candump line parser ([`parse`]), the streaming analysis ([`Analyzer`]):
 //! per-identifier periods, the control cycle keyed by SYNC ([`cycle`]), bus load in the three
 //! stuffing modes of can-utils' `canbusload` ([`load`]), the worst-case response-time analysis
-//! of Davis, Burns, Bril and Lukkien ([`rta`]), and the [`Report`] with its text and JSON forms.
+//! of Davis, Burns, Bril and Lukkien ([`rta`]), and the [`TimingReport`] with its text and JSON
+//! forms.
 //!
 //! It never reads a clock and never does I/O: the caller hands it bytes, lines or frames, in
 //! any chunking, and gets a report back. Memory stays bounded whatever the log's length:
@@ -29,4 +30,4 @@ pub mod stats;
 pub use analysis::{AnalysisConfig, Analyzer, TimeFormat};
 pub use cycle::{CycleSpec, Role};
 pub use parse::{CanFrame, FrameKind, Line, ParseError, Parsed, Record, parse_into, parse_line};
-pub use report::Report;
+pub use report::TimingReport;

@@ -14,7 +14,7 @@ use protocol::bits::{self, ClassicHeader, Stuffing};
 use serde::Serialize;
 
 use crate::parse::{CanFrame, FrameKind};
-use crate::stats::{Decimator, Distribution, Summary};
+use crate::stats::{Decimator, Distribution, DistributionSummary};
 
 /// Index of a stuffing mode in the `[_; 3]` arrays of this module.
 pub const MODES: [Stuffing; 3] = Stuffing::ALL;
@@ -193,7 +193,7 @@ pub struct ModeLoad {
     pub overall: Option<f64>,
     /// Load of each whole wall-clock second (fractions): the partial first and last seconds are
     /// left out; `None` without a whole second.
-    pub per_second: Option<Summary>,
+    pub per_second: Option<DistributionSummary>,
     /// Start of the busiest whole second, in s.
     pub peak_second_s: Option<f64>,
 }

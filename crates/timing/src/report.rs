@@ -7,11 +7,11 @@ use serde::Serialize;
 use crate::cycle::CycleReport;
 use crate::load::ModeLoad;
 use crate::rta::Bound;
-use crate::stats::Summary;
+use crate::stats::DistributionSummary;
 
 /// Everything the analysis found.
 #[derive(Debug, Clone, Serialize)]
-pub struct Report {
+pub struct TimingReport {
     pub input: InputReport,
     /// Nominal bit rate used, bit/s.
     pub bitrate: u32,
@@ -119,7 +119,7 @@ pub struct IdReport {
     pub first_s: f64,
     pub last_s: f64,
     /// Time between consecutive frames.
-    pub period_us: Option<Summary>,
+    pub period_us: Option<DistributionSummary>,
     /// Frames with a timestamp before the previous one of the identifier.
     pub out_of_order: u64,
     /// Payload bytes in total.
@@ -188,7 +188,7 @@ fn percent(value: Option<f64>) -> String {
     }
 }
 
-impl Report {
+impl TimingReport {
     /// The report as text tables.
     pub fn to_text(&self) -> String {
         let mut out = String::new();
@@ -489,7 +489,7 @@ fn header() -> String {
     )
 }
 
-fn row(s: &Summary) -> String {
+fn row(s: &DistributionSummary) -> String {
     format!(
         "{:>9} {:>9.1} {:>8.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
         s.count, s.mean, s.std, s.min, s.p50, s.p99, s.max

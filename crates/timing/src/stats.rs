@@ -191,9 +191,9 @@ impl Distribution {
     }
 
     /// Summary figures, values scaled by `scale` (e.g. 1e-3 for ns → µs).
-    pub fn summary(&self, scale: f64) -> Option<Summary> {
+    pub fn summary(&self, scale: f64) -> Option<DistributionSummary> {
         let m = &self.moments;
-        Some(Summary {
+        Some(DistributionSummary {
             count: m.count,
             mean: m.mean() * scale,
             std: m.std() * scale,
@@ -314,10 +314,10 @@ impl SignedDistribution {
     }
 
     /// Summary figures shifted by `offset` (raw units) and scaled by `scale`.
-    pub fn summary_shifted(&self, offset: i64, scale: f64) -> Option<Summary> {
+    pub fn summary_shifted(&self, offset: i64, scale: f64) -> Option<DistributionSummary> {
         let m = &self.moments;
         let f = |v: i64| (v - offset) as f64 * scale;
-        Some(Summary {
+        Some(DistributionSummary {
             count: m.count,
             mean: (m.mean() - offset as f64) * scale,
             std: m.std() * scale,
@@ -382,9 +382,9 @@ impl RelativeDistribution {
     }
 
     /// Summary figures scaled by `scale`.
-    pub fn summary(&self, scale: f64) -> Option<Summary> {
+    pub fn summary(&self, scale: f64) -> Option<DistributionSummary> {
         let m = &self.moments;
-        Some(Summary {
+        Some(DistributionSummary {
             count: m.count(),
             mean: m.mean() * scale,
             std: m.std() * scale,
@@ -398,7 +398,7 @@ impl RelativeDistribution {
 
 /// Figures of a distribution, in the unit the field name of the containing report gives.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Summary {
+pub struct DistributionSummary {
     pub count: u64,
     pub mean: f64,
     pub std: f64,

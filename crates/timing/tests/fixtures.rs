@@ -6,24 +6,24 @@
 //! the last SYNC, so every cycle is closed; each fixture changes one thing.
 
 use timing::cycle::{CycleReport, StreamReport};
-use timing::{AnalysisConfig, Analyzer, Report, TimeFormat};
+use timing::{AnalysisConfig, Analyzer, TimeFormat, TimingReport};
 
 fn fixture(name: &str) -> Vec<u8> {
     let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
 }
 
-fn analyse_with(name: &str, config: AnalysisConfig) -> Report {
+fn analyse_with(name: &str, config: AnalysisConfig) -> TimingReport {
     let mut analyzer = Analyzer::new(config);
     analyzer.push_bytes(&fixture(name));
     analyzer.finish()
 }
 
-fn analyse(name: &str) -> Report {
+fn analyse(name: &str) -> TimingReport {
     analyse_with(name, AnalysisConfig::default())
 }
 
-fn cycle(report: &Report) -> &CycleReport {
+fn cycle(report: &TimingReport) -> &CycleReport {
     &report.cycle.as_ref().expect("a control cycle").figures
 }
 

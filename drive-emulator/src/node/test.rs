@@ -25,26 +25,26 @@ fn ms(v: u64) -> Duration {
 }
 
 // The node's calls, each into a fresh output.
-fn boot(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
-    let mut out = Output::default();
+fn boot(node: &mut DriveNode, now: Duration) -> NodeOutput<TestFrame> {
+    let mut out = NodeOutput::default();
     node.boot(now, &mut out);
     out
 }
 
-fn handle_frame(node: &mut DriveNode, now: Duration, frame: &TestFrame) -> Output<TestFrame> {
-    let mut out = Output::default();
+fn handle_frame(node: &mut DriveNode, now: Duration, frame: &TestFrame) -> NodeOutput<TestFrame> {
+    let mut out = NodeOutput::default();
     node.handle_frame(now, frame, &mut out);
     out
 }
 
-fn poll(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
-    let mut out = Output::default();
+fn poll(node: &mut DriveNode, now: Duration) -> NodeOutput<TestFrame> {
+    let mut out = NodeOutput::default();
     node.poll(now, &mut out);
     out
 }
 
-fn shutdown(node: &mut DriveNode, now: Duration) -> Output<TestFrame> {
-    let mut out = Output::default();
+fn shutdown(node: &mut DriveNode, now: Duration) -> NodeOutput<TestFrame> {
+    let mut out = NodeOutput::default();
     node.shutdown(now, &mut out);
     out
 }
@@ -89,7 +89,7 @@ impl Bench {
         Bench::new(&rig::Config::default())
     }
 
-    fn collect(&mut self, out: Output<TestFrame>) -> Vec<TestFrame> {
+    fn collect(&mut self, out: NodeOutput<TestFrame>) -> Vec<TestFrame> {
         self.sent.extend(out.control.iter().map(|f| (self.now, *f)));
         self.plant_link
             .extend(out.plant_link.into_iter().map(|(_, state)| state));
@@ -752,7 +752,7 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     let config = rig::Config::default();
     let mut regular = Bench::new(&config);
     let mut late = DriveNode::new(&config);
-    let states = |out: Output<TestFrame>| out.plant_link.into_iter().map(|(_, state)| state);
+    let states = |out: NodeOutput<TestFrame>| out.plant_link.into_iter().map(|(_, state)| state);
     let mut late_plant: Vec<PlantState> = states(boot(&mut late, Duration::ZERO)).collect();
     let script: Vec<(u64, u16, Vec<u8>)> = {
         let mut s = vec![(5, NMT, vec![0x01, 0x01])];
