@@ -403,12 +403,5 @@ impl ControlStep {
     }
 }
 
-/// An angle in (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI {
-        w - std::f64::consts::TAU
-    } else {
-        w
-    }
-}
+/// An angle in (−π, π]: the swing-up's definition, so both phases wrap alike.
+pub use crate::control::swing_up::wrap_angle;

@@ -50,7 +50,7 @@
 //!
 //! Pure code: no clock, no I/O; the state is an argument.
 
-use core::f64::consts::PI;
+use core::f64::consts::{PI, TAU};
 use core::fmt;
 
 use plant::{CartParams, RotaryParams};
@@ -59,13 +59,12 @@ use plant::{CartParams, RotaryParams};
 pub const DEFAULT_SAMPLE_PERIOD_S: f64 = 0.01;
 
 /// The angle `phi` wrapped to (−π, π]: 0 is upright whatever the number of turns.
+///
+/// The control step and the swing-up share this one definition, so the balancing law and the
+/// energy controller see the same bits for the same angle. `phi` in [0, π] comes back exactly.
 pub fn wrap_angle(phi: f64) -> f64 {
-    let wrapped = (phi + PI).rem_euclid(2.0 * PI) - PI;
-    if wrapped <= -PI {
-        wrapped + 2.0 * PI
-    } else {
-        wrapped
-    }
+    let wrapped = phi.rem_euclid(TAU);
+    if wrapped > PI { wrapped - TAU } else { wrapped }
 }
 
 /// Energy above the hanging rest, in units of G, below which the pendulum counts as at rest
@@ -698,6 +697,9 @@ mod test {
         for (phi, wrapped) in cases {
             let got = wrap_angle(phi);
             assert!((got - wrapped).abs() < 1e-12, "{phi}: {got} vs {wrapped}");
+        }
+        for phi in [0.0, 1e-300, 0.25, 3.0, PI] {
+            assert_eq!(wrap_angle(phi).to_bits(), phi.to_bits(), "{phi} must come back exactly");
         }
     }
 
