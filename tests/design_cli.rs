@@ -1,5 +1,6 @@
-//! `controller design` as a user runs it: the acceptance commands of issue 3 print the source
-//! documents' numbers, and bad parameters exit with code 2 and a one-line reason.
+//! `controller design` as a user runs it: the commands for the cart at 10 ms, the rotary
+//! pendulum and the weight sweep print the source documents' numbers (docs/sources.md), and
+//! bad parameters exit with code 2 and a one-line reason.
 
 use std::process::{Command, Output};
 

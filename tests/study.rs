@@ -265,7 +265,8 @@ fn kalman_chatters_less_than_finite_differences_on_the_cart() {
         assert!(kalman.rms_angle_deg < fd.rms_angle_deg);
         assert!(kalman.max_abs_u <= fd.max_abs_u);
     }
-    // Issue 7's acceptance: RMS angle after settling ≤ 0.1° with default encoders and noise.
+    // The Kalman filter's target: RMS angle after settling below 0.1° with the default
+    // encoders, without noise and with 1 count of noise.
     assert!(rows[0].rms_angle_deg < 0.1 && rows[2].rms_angle_deg < 0.1);
     // Noise makes both worse.
     assert!(rows[2].rms_du > rows[0].rms_du && rows[3].rms_du > rows[1].rms_du);

@@ -1,4 +1,4 @@
-//! Speed of `controller sim` (issue 8): simulated seconds per wall-clock second and per CPU
+//! Speed of `controller sim`: simulated seconds per wall-clock second and per CPU
 //! second, for the default scenario (document 000: 10 s, +0.1 m step at 3 s) with the bus model
 //! on.
 //!

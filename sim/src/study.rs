@@ -1,4 +1,4 @@
-//! Controller studies (issue 7): the steady-state Kalman filter against finite differences, the
+//! Controller studies: the steady-state Kalman filter against finite differences, the
 //! delay-aware gain against the naive one, and the region of attraction of the balancing
 //! controller.
 //!

@@ -7,6 +7,10 @@
 //! fractional input delay, CARE/DARE solvers that never invert A, LQR, DLQR, LQI and
 //! steady-state Kalman gains, and the [`DesignReport`] the `controller design` command prints.
 //!
+//! Documents 000 and 001 are the two lab reports whose numbers the designs reproduce; what they
+//! are, which numbers and which of their mistakes, is in `docs/sources.md` at the repository
+//! root.
+//!
 //! Never: reads a clock, does I/O, or panics on bad input. Every failure is a [`DesignError`]
 //! whose message names the problem; no function returns NaN in place of an error.
 //!

@@ -10,6 +10,9 @@
 //! - [`cart`]: document 000's pendulum on a cart moved by a velocity servo (first-order lag);
 //! - [`rotary`]: document 001's rotary (Furuta) pendulum on a DC motor driven by voltage.
 //!
+//! Documents 000 and 001 are the two lab reports these plants come from; what they are, their
+//! parameters and their known mistakes are in `docs/sources.md` at the repository root.
+//!
 //! Both have the state vector of their document (`[x, ẋ, φ, φ̇]` and `[θ, α, θ̇, α̇]`), so
 //! that the design models apply to them unchanged. [`Plant`] puts both behind one interface
 //! and [`Simulator`] owns the step clock: it advances a plant to a given time in whole fixed

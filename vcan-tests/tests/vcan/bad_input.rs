@@ -1,4 +1,4 @@
-//! Issue item 5: bad input on the live bus. cangen floods vcan0 for 5 s with random IDs, lengths
+//! Bad input on the live bus. cangen floods vcan0 for 5 s with random IDs, lengths
 //! and data, and a burst of the rig's own COB-IDs with wrong lengths goes out meanwhile: no
 //! program dies, the pendulum stays up or is safe-stopped with a logged reason, and the programs
 //! report how many frames they ignored.

@@ -1,5 +1,5 @@
-//! Issue item 2: balance for 30 s upright, then the +0.1 m step: the cart ends within 5 mm of the
-//! target and the pendulum never leaves ±5° (ground truth from the plant link's candump log).
+//! Balance for 30 s upright, then the +0.1 m step: the cart ends within 5 mm of the target and
+//! the pendulum never leaves ±5° (ground truth from the plant link's candump log).
 
 use std::time::Duration;
 

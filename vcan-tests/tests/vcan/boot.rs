@@ -1,4 +1,4 @@
-//! Issue item 1: the controller brings both emulators to operational and the drive to
+//! Boot on the live bus: the controller brings both emulators to operational and the drive to
 //! operation enabled, as the control-bus log shows.
 
 use std::time::Duration;

@@ -1,5 +1,5 @@
-//! Issue item 6: other interface names and node IDs, from a configuration file alone (nothing
-//! hard-codes vcan0, vcan1 or the default node IDs).
+//! Other interface names and node IDs, from a configuration file alone (nothing hard-codes
+//! vcan0, vcan1 or the default node IDs).
 
 use std::process::Command;
 use std::time::Duration;

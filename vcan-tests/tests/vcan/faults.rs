@@ -1,4 +1,4 @@
-//! Issue item 4: faults, each proven from the candump logs, not just from process output.
+//! Faults, each proven from the candump logs, not just from process output.
 
 use std::time::Duration;
 

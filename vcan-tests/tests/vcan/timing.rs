@@ -1,6 +1,6 @@
-//! Issue item 3: the candump log of the control bus, recorded throughout, shows no lost SYNC,
-//! both encoder frames and one command in every cycle; `controller timing` reports the same and
-//! the controller's telemetry counts the same cycles.
+//! The cycle on the live bus: the candump log of the control bus, recorded throughout, shows
+//! no lost SYNC, both encoder frames and one command in every cycle; `controller timing`
+//! reports the same and the controller's telemetry counts the same cycles.
 
 use std::path::Path;
 use std::process::Command;
