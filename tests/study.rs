@@ -80,7 +80,7 @@ fn unstable_nominal_loop_is_a_parameter_error() {
 // ---------------------------------------------------------------------------------------------
 // Delay study on the cart rig
 
-/// Document 000's discrete DLQR gain (SEEDS.md, checked).
+/// Document 000's discrete DLQR gain (docs/sources.md).
 const DOCUMENT_000_DLQR_K: [f64; 4] = [-0.9286, -2.2354, -3.6533, -0.5351];
 
 /// α ranges recomputed with SciPy (ZOH by `expm`, `solve_discrete_are`, eigenvalue bisection).

@@ -58,7 +58,8 @@ fn main() {
     }
 }
 
-// Not inlined, so that a profiler can split the two measurements (callgrind --dump-before).
+// Not inlined, so that a profiler can dump its counts at each call and split the two
+// measurements.
 #[inline(never)]
 fn measure(label: &str, config: &rig::Config, runs: usize) {
     let options = SimOptions::default();

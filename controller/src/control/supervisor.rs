@@ -126,6 +126,9 @@ pub struct Observation {
 }
 
 /// Check one cycle's observation against the limits.
+///
+/// When several limits are broken at once the cause is the first in this order: a stale
+/// encoder, the angle limit (only while balancing), the travel limit.
 pub fn check(limits: &Limits, obs: &Observation) -> Option<StopCause> {
     for (node, age) in obs.encoder_age {
         if age > limits.stale_cycles {
@@ -165,6 +168,23 @@ mod test {
             position: 0.0,
             balancing: true,
         }
+    }
+
+    #[test]
+    fn stale_encoder_wins_over_angle_and_travel() {
+        let mut o = obs();
+        o.encoder_age[1].1 = 3;
+        o.angle_rad = 1.0;
+        o.position = 1.0;
+        assert_eq!(
+            check(&LIMITS, &o),
+            Some(StopCause::StaleEncoder { node: 3, cycles: 3 })
+        );
+        o.encoder_age[1].1 = 0;
+        assert!(matches!(
+            check(&LIMITS, &o),
+            Some(StopCause::AngleLimit { .. })
+        ));
     }
 
     #[test]

@@ -699,7 +699,11 @@ mod test {
             assert!((got - wrapped).abs() < 1e-12, "{phi}: {got} vs {wrapped}");
         }
         for phi in [0.0, 1e-300, 0.25, 3.0, PI] {
-            assert_eq!(wrap_angle(phi).to_bits(), phi.to_bits(), "{phi} must come back exactly");
+            assert_eq!(
+                wrap_angle(phi).to_bits(),
+                phi.to_bits(),
+                "{phi} must come back exactly"
+            );
         }
     }
 

@@ -1,7 +1,7 @@
-//! Every number of the two source documents, at the digits they print (see SEEDS.md).
+//! Every number of the two source documents, at the digits they print.
 //!
 //! 000: cart pendulum on a velocity servo (Czech paper); 001: rotary pendulum, Quanser QNET
-//! (Chinese course report). Tolerances are half a unit of the last printed digit unless a
+//! (Chinese course report); `docs/sources.md` at the repository root describes both. Tolerances are half a unit of the last printed digit unless a
 //! comment says otherwise.
 
 use design::{Complex, DMatrix, Plant, ctrb, discretize, dlqr, eigenvalues, lqr, obsv, rank};
@@ -85,7 +85,7 @@ fn cart_a_and_b_as_printed() {
 
 #[test]
 fn cart_open_loop_eigenvalues() {
-    // 000: {0, −100, +6.6, −6.6}; SEEDS.md: ±6.603 checked.
+    // 000: {0, −100, +6.6, −6.6}; recomputed independently: ±6.603.
     let eig = eigenvalues(&cart().a).unwrap();
     assert_spectrum(
         "σ(A)",
@@ -163,7 +163,7 @@ fn cart_closed_loop_matrix_as_printed() {
 #[test]
 fn cart_zoh_at_10_ms() {
     let d = discretize(&cart(), 0.01).unwrap();
-    // 000 prints F with 4 decimals except 0.01 and 2.812 (and 1.002 in F[4,4]: SEEDS reads
+    // 000 prints F with 4 decimals except 0.01 and 2.812 (and 1.002 in F[4,4], read as
     // 1.0022); check each at its own printed digits.
     let f_printed: [[(f64, i32); 4]; 4] = [
         [(1.0, 4), (0.0063, 4), (0.0, 4), (0.0, 4)],
@@ -272,7 +272,7 @@ fn rotary_open_loop_eigenvalues() {
 
 #[test]
 fn rotary_controllability_matrix() {
-    // 001's M. Its typos −9.849 and −9.8849 are read as −9.8499 (SEEDS.md). The document
+    // 001's M. Its typos −9.849 and −9.8849 are read as −9.8499. The document
     // truncates some entries (570.4146 → 570.414, 611.8381 → 611.83) and rounds others
     // (−488.8650 → −488.87), so each entry must lie within one unit of its last printed digit.
     let p = Plant::rotary();
@@ -340,7 +340,7 @@ fn rotary_sensitivity_table() {
 
 #[test]
 fn rotary_physical_does_not_match_printed_model() {
-    // SEEDS.md: with the measured J_p the formulas give A[2,1] ≈ 289.6, not 77.26.
+    // With the measured J_p, 001's own formulas give A[2,1] ≈ 289.6, not 77.26.
     let physical = Plant::rotary_physical(Default::default()).unwrap();
     assert_printed("A[2, 1]", physical.a[(2, 1)], 289.6, 1);
     assert!((physical.a[(2, 1)] - Plant::rotary().a[(2, 1)]).abs() > 100.0);

@@ -268,7 +268,7 @@ mod test {
     use super::*;
     use crate::numerical_jacobian;
 
-    /// Document 000's A and B with l = 0.225, T = 0.01, K = 1, g = 9.81 (SEEDS.md).
+    /// Document 000's A and B with l = 0.225, T = 0.01, K = 1, g = 9.81 (docs/sources.md).
     fn document_matrices() -> ([[f64; 4]; 4], [f64; 4]) {
         let (l, t, k, g) = (0.225, 0.01, 1.0, 9.81);
         (

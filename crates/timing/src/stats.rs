@@ -84,6 +84,26 @@ impl Moments {
     pub fn max(&self) -> Option<i64> {
         (self.count > 0).then_some(self.max)
     }
+
+    /// Figures of these values with the median and 99th percentile from `quantile`, shifted by
+    /// `offset` (raw units) and scaled by `scale`; `None` when there are no values.
+    fn summary(
+        &self,
+        quantile: impl Fn(f64) -> Option<i64>,
+        offset: i64,
+        scale: f64,
+    ) -> Option<DistributionSummary> {
+        let f = |v: i64| (v - offset) as f64 * scale;
+        Some(DistributionSummary {
+            count: self.count,
+            mean: (self.mean() - offset as f64) * scale,
+            std: self.std() * scale,
+            min: f(self.min()?),
+            p50: f(quantile(0.5)?),
+            p99: f(quantile(0.99)?),
+            max: f(self.max()?),
+        })
+    }
 }
 
 /// A distribution of non-negative integer values (nanoseconds, bits): exact moments plus an
@@ -192,16 +212,7 @@ impl Distribution {
 
     /// Summary figures, values scaled by `scale` (e.g. 1e-3 for ns → µs).
     pub fn summary(&self, scale: f64) -> Option<DistributionSummary> {
-        let m = &self.moments;
-        Some(DistributionSummary {
-            count: m.count,
-            mean: m.mean() * scale,
-            std: m.std() * scale,
-            min: m.min()? as f64 * scale,
-            p50: self.quantile(0.5)? as f64 * scale,
-            p99: self.quantile(0.99)? as f64 * scale,
-            max: m.max()? as f64 * scale,
-        })
+        self.moments.summary(|q| self.quantile(q), 0, scale)
     }
 
     /// Linear bins of `width` from 0 up to the maximum: `(low, high, count)` in raw units.
@@ -315,17 +326,7 @@ impl SignedDistribution {
 
     /// Summary figures shifted by `offset` (raw units) and scaled by `scale`.
     pub fn summary_shifted(&self, offset: i64, scale: f64) -> Option<DistributionSummary> {
-        let m = &self.moments;
-        let f = |v: i64| (v - offset) as f64 * scale;
-        Some(DistributionSummary {
-            count: m.count,
-            mean: (m.mean() - offset as f64) * scale,
-            std: m.std() * scale,
-            min: f(m.min()?),
-            p50: f(self.quantile(0.5)?),
-            p99: f(self.quantile(0.99)?),
-            max: f(m.max()?),
-        })
+        self.moments.summary(|q| self.quantile(q), offset, scale)
     }
 }
 
@@ -383,16 +384,7 @@ impl RelativeDistribution {
 
     /// Summary figures scaled by `scale`.
     pub fn summary(&self, scale: f64) -> Option<DistributionSummary> {
-        let m = &self.moments;
-        Some(DistributionSummary {
-            count: m.count(),
-            mean: m.mean() * scale,
-            std: m.std() * scale,
-            min: m.min()? as f64 * scale,
-            p50: self.quantile(0.5)? as f64 * scale,
-            p99: self.quantile(0.99)? as f64 * scale,
-            max: m.max()? as f64 * scale,
-        })
+        self.moments.summary(|q| self.quantile(q), 0, scale)
     }
 }
 
