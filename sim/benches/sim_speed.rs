@@ -1,4 +1,4 @@
-//! Speed of `controller sim` (issue 8): simulated seconds per wall-clock second and per CPU
+//! Speed of `controller sim`: simulated seconds per wall-clock second and per CPU
 //! second, for the default scenario (document 000: 10 s, +0.1 m step at 3 s) with the bus model
 //! on.
 //!
@@ -58,7 +58,8 @@ fn main() {
     }
 }
 
-// Not inlined, so that a profiler can split the two measurements (callgrind --dump-before).
+// Not inlined, so that a profiler can dump its counts at each call and split the two
+// measurements.
 #[inline(never)]
 fn measure(label: &str, config: &rig::Config, runs: usize) {
     let options = SimOptions::default();
