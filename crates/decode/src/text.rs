@@ -34,38 +34,60 @@ pub(crate) fn write_time(out: &mut Vec<u8>, time: Time) {
     out.extend_from_slice(b") ");
 }
 
+/// The decimal digit pairs `00` to `99`, for formatting two digits per division.
+const PAIRS: &[u8; 200] = b"\
+0001020304050607080910111213141516171819\
+2021222324252627282930313233343536373839\
+4041424344454647484950515253545556575859\
+6061626364656667686970717273747576777879\
+8081828384858687888990919293949596979899";
+
+/// Write `n` in decimal at the end of `buf`; return where its first digit is.
+fn digits_into(buf: &mut [u8; 20], mut n: u64) -> usize {
+    let mut i = buf.len();
+    while n >= 100 {
+        let pair = (n % 100) as usize * 2;
+        n /= 100;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[pair..pair + 2]);
+    }
+    if n >= 10 {
+        let pair = n as usize * 2;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[pair..pair + 2]);
+    } else {
+        i -= 1;
+        buf[i] = b'0' + n as u8;
+    }
+    i
+}
+
 /// Append `n` in decimal (the hot path formats several numbers per frame; `write!` costs
 /// several times more).
-fn push_u64(out: &mut Vec<u8>, mut n: u64) {
-    let mut digits = [0u8; 20];
-    let mut i = digits.len();
-    loop {
-        i -= 1;
-        digits[i] = b'0' + (n % 10) as u8;
-        n /= 10;
-        if n == 0 {
-            break;
-        }
+fn push_u64(out: &mut Vec<u8>, n: u64) {
+    if n < 10 {
+        out.push(b'0' + n as u8);
+        return;
     }
-    out.extend_from_slice(&digits[i..]);
+    let mut buf = [0u8; 20];
+    let start = digits_into(&mut buf, n);
+    out.extend_from_slice(&buf[start..]);
 }
 
-/// Append `n` in decimal with at least `width` digits (zero-padded).
+/// Append `n` in decimal with at least `width` (at most 20) digits, zero-padded.
 fn push_padded(out: &mut Vec<u8>, n: u64, width: usize) {
-    let start = out.len();
-    push_u64(out, n);
-    let len = out.len() - start;
-    if len < width {
-        let pad = width - len;
-        out.splice(start..start, std::iter::repeat_n(b'0', pad));
-    }
+    let mut buf = [b'0'; 20];
+    let start = digits_into(&mut buf, n).min(buf.len() - width);
+    out.extend_from_slice(&buf[start..]);
 }
 
-/// Append the low `digits` hex digits of `n` (upper case).
+/// Append the low `digits` (at most 8) hex digits of `n` (upper case).
 fn push_hex(out: &mut Vec<u8>, n: u32, digits: u32) {
-    for i in (0..digits).rev() {
-        out.push(HEX[((n >> (4 * i)) & 0xF) as usize]);
+    let mut buf = [0u8; 8];
+    for (i, b) in buf.iter_mut().enumerate() {
+        *b = HEX[((n >> (28 - 4 * i)) & 0xF) as usize];
     }
+    out.extend_from_slice(&buf[(8 - digits) as usize..]);
 }
 
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
@@ -77,30 +99,40 @@ fn push_hex_byte(out: &mut Vec<u8>, b: u8) {
 /// Append a 16-bit word as `0x` and four lower-case hex digits, as `{:#06x}` does.
 fn push_word(out: &mut Vec<u8>, word: u16) {
     const LOWER: &[u8; 16] = b"0123456789abcdef";
-    out.extend_from_slice(b"0x");
-    for shift in [12, 8, 4, 0] {
-        out.push(LOWER[usize::from((word >> shift) & 0xF)]);
+    let nibble = |shift: u16| LOWER[usize::from((word >> shift) & 0xF)];
+    out.extend_from_slice(&[b'0', b'x', nibble(12), nibble(8), nibble(4), nibble(0)]);
+}
+
+/// `x` rounded to the nearest integer, half away from zero, as [`f64::round`] does, for
+/// finite `|x| < 9e18` (truncation is one instruction; `round` is a library call here).
+fn round_to_i64(x: f64) -> i64 {
+    let truncated = x as i64;
+    // Exact: below 2^52 the fraction is representable, above it `x` is an integer.
+    let fraction = x - truncated as f64;
+    if fraction >= 0.5 {
+        truncated + 1
+    } else if fraction <= -0.5 {
+        truncated - 1
+    } else {
+        truncated
     }
 }
 
 /// A value with 6 decimals, by integer arithmetic (the hot path prints one per PDO).
 fn write_fixed6(out: &mut Vec<u8>, value: f64) {
-    let scaled = (value * 1e6).round();
+    let scaled = value * 1e6;
     if !scaled.is_finite() || scaled.abs() >= 9e18 {
         let _ = write!(out, "{value}");
         return;
     }
-    let scaled = scaled as i64;
+    let scaled = round_to_i64(scaled);
     if scaled < 0 {
         out.push(b'-');
     }
     let magnitude = scaled.unsigned_abs();
-    let _ = write!(
-        out,
-        "{}.{:06}",
-        magnitude / 1_000_000,
-        magnitude % 1_000_000
-    );
+    push_u64(out, magnitude / 1_000_000);
+    out.push(b'.');
+    push_padded(out, magnitude % 1_000_000, 6);
 }
 
 /// The name of an NMT command.
@@ -559,13 +591,16 @@ pub fn write_text(out: &mut Vec<u8>, event: &Event) {
     if frame.kind == FrameKind::Remote {
         out.extend_from_slice(b"remote");
     } else {
-        for b in frame.payload() {
-            out.push(b' ');
-            push_hex_byte(out, *b);
+        let payload = frame.payload();
+        let mut bytes = [b' '; 3 * 64];
+        for (cell, b) in bytes.chunks_exact_mut(3).zip(payload) {
+            cell[1] = HEX[usize::from(b >> 4)];
+            cell[2] = HEX[usize::from(b & 0xF)];
         }
+        out.extend_from_slice(&bytes[..3 * payload.len()]);
     }
-    while out.len() < width {
-        out.push(b' ');
+    if out.len() < width {
+        out.resize(width, b' ');
     }
     out.extend_from_slice(b"   ");
     write_meaning(out, event);
@@ -696,6 +731,52 @@ pub fn write_json(out: &mut impl Write, event: &Event) -> io::Result<()> {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn rounding_and_digits_agree_with_std() {
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut values = vec![
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            4503599627370497.0,
+            8.9e18,
+            -8.9e18,
+            0.0,
+            -0.0,
+        ];
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let raw = x as u32 as i32;
+            values.push(f64::from(raw) * 1e-6 * 1e6);
+            values.push(f64::from(raw) * (std::f64::consts::TAU / 4096.0) * 1e6);
+            values.push(f64::from(raw >> (x >> 59)) + 0.5);
+        }
+        for v in values {
+            assert_eq!(round_to_i64(v), v.round() as i64, "{v:e}");
+            let mut out = Vec::new();
+            write_fixed6(&mut out, v * 1e-6);
+            let rounded = (v * 1e-6 * 1e6).round() as i64;
+            let sign = if rounded < 0 { "-" } else { "" };
+            let m = rounded.unsigned_abs();
+            let expected = format!("{sign}{}.{:06}", m / 1_000_000, m % 1_000_000);
+            assert_eq!(String::from_utf8(out).unwrap(), expected);
+        }
+        for n in [0, 9, 10, 99, 100, 12_345, u64::MAX] {
+            let mut out = Vec::new();
+            push_u64(&mut out, n);
+            push_padded(&mut out, n, 6);
+            push_padded(&mut out, n, 9);
+            assert_eq!(String::from_utf8(out).unwrap(), format!("{n}{n:06}{n:09}"));
+        }
+    }
 
     #[test]
     fn fixed_point_and_values() {
