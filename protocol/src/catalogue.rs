@@ -497,23 +497,23 @@ impl Catalogue {
 
     /// The COB-ID of the drive TPDO1.
     pub fn drive_tpdo1_cob_id(&self) -> CobId {
-        pdo_cob(self.drive_tpdo1, CobId::tpdo(1, self.nodes.drive))
+        pdo_cob(&self.drive_tpdo1, CobId::tpdo(1, self.nodes.drive))
     }
 
     /// The COB-ID of the drive TPDO2.
     pub fn drive_tpdo2_cob_id(&self) -> CobId {
-        pdo_cob(self.drive_tpdo2, CobId::tpdo(2, self.nodes.drive))
+        pdo_cob(&self.drive_tpdo2, CobId::tpdo(2, self.nodes.drive))
     }
 
     /// The COB-ID of the drive RPDO1.
     pub fn drive_rpdo1_cob_id(&self) -> CobId {
-        pdo_cob(self.drive_rpdo1, CobId::rpdo(1, self.nodes.drive))
+        pdo_cob(&self.drive_rpdo1, CobId::rpdo(1, self.nodes.drive))
     }
 
     /// The COB-ID of the cart encoder TPDO1.
     pub fn cart_encoder_tpdo1_cob_id(&self) -> CobId {
         pdo_cob(
-            self.cart_encoder_tpdo1,
+            &self.cart_encoder_tpdo1,
             CobId::tpdo(1, self.nodes.cart_encoder),
         )
     }
@@ -521,7 +521,7 @@ impl Catalogue {
     /// The COB-ID of the pendulum encoder TPDO1.
     pub fn pendulum_encoder_tpdo1_cob_id(&self) -> CobId {
         pdo_cob(
-            self.pendulum_encoder_tpdo1,
+            &self.pendulum_encoder_tpdo1,
             CobId::tpdo(1, self.nodes.pendulum_encoder),
         )
     }
@@ -727,6 +727,23 @@ impl Catalogue {
 
     fn decode_drive_status(&self, data: &[u8]) -> Result<Message, Error> {
         let m = &self.drive_tpdo1;
+        if let Some((statusword, velocity_actual)) = word_and_i32(
+            &m.mapping,
+            STATUSWORD_ENTRY,
+            Some(od::VELOCITY_ACTUAL.var()),
+            data,
+        ) {
+            return Ok(Message::DriveStatus {
+                statusword: Statusword(statusword),
+                velocity_actual,
+            });
+        }
+        self.drive_status_unpacked(data)
+    }
+
+    /// [`Message::DriveStatus`] through the generic mapping.
+    fn drive_status_unpacked(&self, data: &[u8]) -> Result<Message, Error> {
+        let m = &self.drive_tpdo1;
         let values = m.mapping.unpack(data)?;
         let statusword = lookup(m, &values, od::STATUSWORD.var())?;
         let velocity = lookup(m, &values, od::VELOCITY_ACTUAL.var())?;
@@ -737,6 +754,20 @@ impl Catalogue {
     }
 
     fn decode_drive_command(&self, data: &[u8]) -> Result<Message, Error> {
+        let m = &self.drive_rpdo1;
+        // The target is the entry after the controlword, whichever object it is.
+        if let Some((controlword, target)) = word_and_i32(&m.mapping, CONTROLWORD_ENTRY, None, data)
+        {
+            return Ok(Message::DriveCommand {
+                controlword: Controlword(controlword),
+                target,
+            });
+        }
+        self.drive_command_unpacked(data)
+    }
+
+    /// [`Message::DriveCommand`] through the generic mapping.
+    fn drive_command_unpacked(&self, data: &[u8]) -> Result<Message, Error> {
         let m = &self.drive_rpdo1;
         let values = m.mapping.unpack(data)?;
         let controlword = lookup(m, &values, od::CONTROLWORD.var())?;
@@ -817,7 +848,7 @@ impl Catalogue {
     }
 }
 
-fn pdo_cob(settings: PdoSettings, predefined: Option<CobId>) -> CobId {
+fn pdo_cob(settings: &PdoSettings, predefined: Option<CobId>) -> CobId {
     settings.cob_id.or(predefined).unwrap_or(CobId::MAX)
 }
 
@@ -843,7 +874,45 @@ fn lookup(settings: &PdoSettings, values: &[u64], addr: ObjectAddr) -> Result<Ra
         .ok_or(Error::MissingObject(addr))
 }
 
+/// The fast path of a PDO of the form `word` (16 bits) then a 32-bit `value` object (`None`:
+/// any object other than the word's), as the catalogue's drive PDOs are by default: both
+/// little-endian at fixed offsets. `None` for any other mapping or length, which the generic
+/// unpacking decides.
+#[inline]
+fn word_and_i32(
+    mapping: &PdoMapping,
+    word: MappingEntry,
+    value: Option<ObjectAddr>,
+    data: &[u8],
+) -> Option<(u16, i32)> {
+    match (mapping.entries(), data) {
+        ([first, second], &[w0, w1, v0, v1, v2, v3])
+            if *first == word
+                && second.bits() == 32
+                && value.map_or(second.addr() != word.addr(), |v| second.addr() == v) =>
+        {
+            Some((
+                u16::from_le_bytes([w0, w1]),
+                i32::from_le_bytes([v0, v1, v2, v3]),
+            ))
+        }
+        _ => None,
+    }
+}
+
 fn pdo_i32(settings: &PdoSettings, data: &[u8], addr: ObjectAddr) -> Result<i32, Error> {
+    // The fast path of a PDO of one 32-bit object, as the catalogue's position PDOs are by
+    // default.
+    if let ([entry], &[b0, b1, b2, b3]) = (settings.mapping.entries(), data) {
+        if entry.addr() == addr && entry.bits() == 32 {
+            return Ok(i32::from_le_bytes([b0, b1, b2, b3]));
+        }
+    }
+    pdo_i32_unpacked(settings, data, addr)
+}
+
+/// A PDO's 32-bit signed object through the generic mapping.
+fn pdo_i32_unpacked(settings: &PdoSettings, data: &[u8], addr: ObjectAddr) -> Result<i32, Error> {
     let values = settings.mapping.unpack(data)?;
     Ok(lookup(settings, &values, addr)?.signed_i32())
 }
@@ -882,6 +951,87 @@ mod test {
 
     fn frame(id: u16, data: &[u8]) -> TestFrame {
         frame::classic(CobId::new(id).unwrap(), data)
+    }
+
+    /// The fast paths of the default layouts give exactly what the generic unpacking gives,
+    /// for every PDO message of the catalogue, on the default mappings and on others, for
+    /// every length and many payloads.
+    #[test]
+    fn pdo_fast_paths_agree_with_the_generic_mapping() {
+        let velocity = MappingEntry::new(od::VELOCITY_ACTUAL.var(), 32);
+        let word_then_byte = MappingEntry::new(od::VELOCITY_ACTUAL.var(), 8);
+        let mut catalogues = vec![Catalogue::cart(), Catalogue::rotary()];
+        let mut swapped = Catalogue::cart();
+        swapped.drive_tpdo1.mapping = mapping(&[velocity, STATUSWORD_ENTRY]);
+        swapped.drive_tpdo2.mapping = mapping(&[MappingEntry::new(od::POSITION_ACTUAL.var(), 16)]);
+        swapped.drive_rpdo1.mapping = mapping(&[TARGET_VELOCITY_ENTRY, CONTROLWORD_ENTRY]);
+        swapped.cart_encoder_tpdo1.mapping = mapping(&[POSITION_VALUE_ENTRY, STATUSWORD_ENTRY]);
+        catalogues.push(swapped);
+        let mut other_objects = Catalogue::cart();
+        other_objects.drive_tpdo1.mapping = mapping(&[
+            STATUSWORD_ENTRY,
+            MappingEntry::new(od::POSITION_ACTUAL.var(), 32),
+        ]);
+        other_objects.drive_rpdo1.mapping = mapping(&[
+            CONTROLWORD_ENTRY,
+            MappingEntry::new(od::CONTROLWORD.var(), 32),
+        ]);
+        other_objects.pendulum_encoder_tpdo1.mapping = mapping(&[POSITION_ACTUAL_ENTRY]);
+        catalogues.push(other_objects);
+        let mut narrow = Catalogue::cart();
+        narrow.drive_tpdo1.mapping = mapping(&[STATUSWORD_ENTRY, word_then_byte]);
+        narrow.drive_rpdo1.mapping = mapping(&[CONTROLWORD_ENTRY]);
+        catalogues.push(narrow);
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut payloads: Vec<Vec<u8>> = Vec::new();
+        for len in 0..=8 {
+            for fill in [0x00, 0xFF, 0x80, 0x7F] {
+                payloads.push(vec![fill; len]);
+            }
+            for _ in 0..50 {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                payloads.push(seed.to_le_bytes()[..len].to_vec());
+            }
+        }
+        let mut fast = 0;
+        for c in &catalogues {
+            for data in &payloads {
+                assert_eq!(
+                    c.decode_drive_status(data),
+                    c.drive_status_unpacked(data),
+                    "drive status {data:02X?}"
+                );
+                assert_eq!(
+                    c.decode_drive_command(data),
+                    c.drive_command_unpacked(data),
+                    "drive command {data:02X?}"
+                );
+                for (settings, addr) in [
+                    (&c.drive_tpdo2, od::POSITION_ACTUAL.var()),
+                    (&c.cart_encoder_tpdo1, od::POSITION_VALUE.var()),
+                    (&c.pendulum_encoder_tpdo1, od::POSITION_VALUE.var()),
+                ] {
+                    assert_eq!(
+                        pdo_i32(settings, data, addr),
+                        pdo_i32_unpacked(settings, data, addr),
+                        "{addr} {data:02X?}"
+                    );
+                }
+                fast += usize::from(
+                    word_and_i32(
+                        &c.drive_tpdo1.mapping,
+                        STATUSWORD_ENTRY,
+                        Some(velocity.addr()),
+                        data,
+                    )
+                    .is_some(),
+                );
+            }
+        }
+        // The default layouts did take the fast path (cart and rotary, 6-byte payloads).
+        assert_eq!(fast, 2 * 54);
     }
 
     #[test]

@@ -175,16 +175,25 @@ pub struct Options {
 /// Turns candump text or records into [`Event`]s.
 #[derive(Debug)]
 pub struct Decoder {
+    meaning: Meaning,
+    lines: LineSplitter,
+    line_no: u64,
+    stats: Stats,
+    /// The record each line is parsed into (kept: the parser only writes what a line sets).
+    record: Record,
+    /// The event each frame is decoded into, handed on by reference.
+    event: Event,
+}
+
+/// What the decoder knows about the bus and the transfers under way: everything that gives
+/// a record its meaning.
+#[derive(Debug)]
+struct Meaning {
     catalogue: Catalogue,
     dictionaries: Dictionaries,
     node: Option<u8>,
     sdo: Vec<SdoObserver>,
-    lines: LineSplitter,
-    line_no: u64,
-    stats: Stats,
     units: Units,
-    /// The record each line is parsed into (kept: the parser only writes what a line sets).
-    record: Record,
 }
 
 /// SI units of the catalogue's signals.
@@ -227,17 +236,28 @@ impl Decoder {
             pendulum_encoder: encoder_unit(catalogue.scaling.pendulum_encoder),
         };
         Decoder {
-            dictionaries: options
-                .dictionaries
-                .unwrap_or_else(|| Dictionaries::new(&catalogue)),
-            catalogue,
-            node: options.node,
-            sdo: vec![SdoObserver::default(); 128],
+            meaning: Meaning {
+                dictionaries: options
+                    .dictionaries
+                    .unwrap_or_else(|| Dictionaries::new(&catalogue)),
+                catalogue,
+                node: options.node,
+                sdo: vec![SdoObserver::default(); 128],
+                units,
+            },
             lines: LineSplitter::default(),
             line_no: 0,
             stats: Stats::default(),
-            units,
             record: Record::default(),
+            event: Event {
+                line: 0,
+                time: Time::None,
+                iface: Iface::default(),
+                frame: CanFrame::empty(),
+                direction: None,
+                node: None,
+                message: Message::Unknown,
+            },
         }
     }
 
@@ -245,8 +265,8 @@ impl Decoder {
     pub fn push_bytes(&mut self, chunk: &[u8], mut event: impl FnMut(&Event)) {
         let mut lines = std::mem::take(&mut self.lines);
         lines.push(chunk, |line, too_long| {
-            if let Some(e) = self.split_line(line, too_long) {
-                event(&e);
+            if self.split_line(line, too_long) {
+                event(&self.event);
             }
         });
         self.lines = lines;
@@ -256,8 +276,8 @@ impl Decoder {
     pub fn finish(&mut self, mut event: impl FnMut(&Event)) -> &Stats {
         let mut lines = std::mem::take(&mut self.lines);
         lines.finish(|line, too_long| {
-            if let Some(e) = self.split_line(line, too_long) {
-                event(&e);
+            if self.split_line(line, too_long) {
+                event(&self.event);
             }
         });
         &self.stats
@@ -268,24 +288,38 @@ impl Decoder {
         &self.stats
     }
 
-    fn split_line(&mut self, line: &[u8], too_long: bool) -> Option<Event> {
+    /// Read one line as the splitter hands it on; true if it decoded into `self.event`.
+    #[inline]
+    fn split_line(&mut self, line: &[u8], too_long: bool) -> bool {
         if too_long {
             self.line_no += 1;
             self.stats.lines += 1;
             self.malformed(parse::ParseError::TooLong, line);
-            None
+            false
         } else {
-            self.push_line(line)
+            self.read_line(line)
         }
     }
 
     /// Read one line (without its newline).
     pub fn push_line(&mut self, line: &[u8]) -> Option<Event> {
+        self.read_line(line).then(|| self.event.clone())
+    }
+
+    /// Read one line into `self.event`; true if it is a frame to hand on.
+    #[inline]
+    fn read_line(&mut self, line: &[u8]) -> bool {
         self.line_no += 1;
         self.stats.lines += 1;
-        let mut record = self.record;
-        match parse::parse_into(line, &mut record) {
-            Ok(Parsed::Frame) => return self.decode(self.line_no, &record),
+        match parse::parse_into(line, &mut self.record) {
+            Ok(Parsed::Frame) => {
+                return self.meaning.decode(
+                    self.line_no,
+                    &self.record,
+                    &mut self.stats,
+                    &mut self.event,
+                );
+            }
             Ok(Parsed::Blank) => self.stats.blank += 1,
             Ok(Parsed::Annotation) => self.stats.annotations += 1,
             Ok(Parsed::Elision) => self.stats.elisions += 1,
@@ -293,7 +327,7 @@ impl Decoder {
             Ok(Parsed::DropCount(_)) => self.stats.drop_counts += 1,
             Err(error) => self.malformed(error, line),
         }
-        None
+        false
     }
 
     fn malformed(&mut self, reason: parse::ParseError, line: &[u8]) {
@@ -311,6 +345,17 @@ impl Decoder {
     /// Decode one record read from line `line`; `None` if it is of another node than the one
     /// asked for.
     pub fn decode(&mut self, line: u64, record: &Record) -> Option<Event> {
+        self.meaning
+            .decode(line, record, &mut self.stats, &mut self.event)
+            .then(|| self.event.clone())
+    }
+}
+
+impl Meaning {
+    /// Decode one record read from line `line` into `event`; false (and `event` unspecified)
+    /// if it is of another node than the one asked for.
+    #[inline]
+    fn decode(&mut self, line: u64, record: &Record, stats: &mut Stats, event: &mut Event) -> bool {
         let frame = &record.frame;
         let (node, message) = self.classify(frame);
         if let Some(wanted) = self.node {
@@ -320,24 +365,23 @@ impl Decoder {
                 _ => node == Some(wanted),
             };
             if !about {
-                self.stats.filtered += 1;
-                return None;
+                stats.filtered += 1;
+                return false;
             }
         }
-        self.stats.frames += 1;
-        Some(Event {
-            line,
-            time: match record.time_kind {
-                parse::TimeKind::Absolute => Time::Absolute(record.time_ns),
-                parse::TimeKind::Relative => Time::Relative(record.time_ns),
-                parse::TimeKind::None => Time::None,
-            },
-            iface: record.iface,
-            frame: *frame,
-            direction: record.direction,
-            node,
-            message,
-        })
+        stats.frames += 1;
+        event.line = line;
+        event.time = match record.time_kind {
+            parse::TimeKind::Absolute => Time::Absolute(record.time_ns),
+            parse::TimeKind::Relative => Time::Relative(record.time_ns),
+            parse::TimeKind::None => Time::None,
+        };
+        event.iface = record.iface;
+        event.frame = *frame;
+        event.direction = record.direction;
+        event.node = node;
+        event.message = message;
+        true
     }
 
     fn classify(&mut self, frame: &CanFrame) -> (Option<u8>, Message) {
