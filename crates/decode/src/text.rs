@@ -24,12 +24,18 @@ pub(crate) fn write_time(out: &mut Vec<u8>, time: Time) {
     };
     let (seconds, fraction) = (ns / 1_000_000_000, ns % 1_000_000_000);
     out.push(b'(');
-    push_u64(out, seconds);
+    // Epoch seconds have ten digits: the last eight of them at a fixed width.
+    if seconds >= 100_000_000 {
+        push_u64(out, seconds / 100_000_000);
+        push_fixed::<8>(out, seconds % 100_000_000);
+    } else {
+        push_u64(out, seconds);
+    }
     out.push(b'.');
     if fraction % 1000 == 0 {
-        push_padded(out, fraction / 1000, 6);
+        push_fixed::<6>(out, fraction / 1000);
     } else {
-        push_padded(out, fraction, 9);
+        push_fixed::<9>(out, fraction);
     }
     out.extend_from_slice(b") ");
 }
@@ -42,7 +48,8 @@ const PAIRS: &[u8; 200] = b"\
 6061626364656667686970717273747576777879\
 8081828384858687888990919293949596979899";
 
-/// Write `n` in decimal at the end of `buf`; return where its first digit is.
+/// Write `n` in decimal at the end of `buf`, two digits per division; return where its
+/// first digit is.
 fn digits_into(buf: &mut [u8; 20], mut n: u64) -> usize {
     let mut i = buf.len();
     while n >= 100 {
@@ -63,15 +70,36 @@ fn digits_into(buf: &mut [u8; 20], mut n: u64) -> usize {
 }
 
 /// Append `n` in decimal (the hot path formats several numbers per frame; `write!` costs
-/// several times more).
+/// several times more). One and two digits, the common case, take no loop and no copy of
+/// variable length.
 fn push_u64(out: &mut Vec<u8>, n: u64) {
     if n < 10 {
         out.push(b'0' + n as u8);
-        return;
+    } else if n < 100 {
+        let pair = n as usize * 2;
+        out.extend_from_slice(&[PAIRS[pair], PAIRS[pair + 1]]);
+    } else {
+        let mut buf = [0u8; 20];
+        let start = digits_into(&mut buf, n);
+        out.extend_from_slice(&buf[start..]);
     }
-    let mut buf = [0u8; 20];
-    let start = digits_into(&mut buf, n);
-    out.extend_from_slice(&buf[start..]);
+}
+
+/// Append `n` (below `10^W`) as exactly `W` decimal digits, zero-padded: unrolled, one
+/// fixed-size copy.
+fn push_fixed<const W: usize>(out: &mut Vec<u8>, mut n: u64) {
+    let mut buf = [b'0'; W];
+    let mut i = W;
+    while i >= 2 {
+        let pair = (n % 100) as usize * 2;
+        n /= 100;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[pair..pair + 2]);
+    }
+    if i == 1 {
+        buf[0] = b'0' + (n % 10) as u8;
+    }
+    out.extend_from_slice(&buf);
 }
 
 /// Append `n` in decimal with at least `width` (at most 20) digits, zero-padded.
@@ -81,13 +109,17 @@ fn push_padded(out: &mut Vec<u8>, n: u64, width: usize) {
     out.extend_from_slice(&buf[start..]);
 }
 
-/// Append the low `digits` (at most 8) hex digits of `n` (upper case).
+/// Append the low `digits` (1..=8) hex digits of `n` (upper case).
 fn push_hex(out: &mut Vec<u8>, n: u32, digits: u32) {
+    // Left-aligned in a fixed-size buffer, copied whole and cut to length.
+    let shifted = n.wrapping_shl(32 - 4 * digits);
     let mut buf = [0u8; 8];
     for (i, b) in buf.iter_mut().enumerate() {
-        *b = HEX[((n >> (28 - 4 * i)) & 0xF) as usize];
+        *b = HEX[((shifted >> (28 - 4 * i)) & 0xF) as usize];
     }
-    out.extend_from_slice(&buf[(8 - digits) as usize..]);
+    let len = out.len();
+    out.extend_from_slice(&buf);
+    out.truncate(len + digits as usize);
 }
 
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
@@ -132,7 +164,7 @@ fn write_fixed6(out: &mut Vec<u8>, value: f64) {
     let magnitude = scaled.unsigned_abs();
     push_u64(out, magnitude / 1_000_000);
     out.push(b'.');
-    push_padded(out, magnitude % 1_000_000, 6);
+    push_fixed::<6>(out, magnitude % 1_000_000);
 }
 
 /// The name of an NMT command.
@@ -597,7 +629,11 @@ pub fn write_text(out: &mut Vec<u8>, event: &Event) {
             cell[1] = HEX[usize::from(b >> 4)];
             cell[2] = HEX[usize::from(b & 0xF)];
         }
-        out.extend_from_slice(&bytes[..3 * payload.len()]);
+        // A classic payload and its padding are the first 24 bytes: one fixed-size copy.
+        match payload.len() {
+            0..=8 => out.extend_from_slice(&bytes[..3 * 8]),
+            n => out.extend_from_slice(&bytes[..3 * n]),
+        }
     }
     if out.len() < width {
         out.resize(width, b' ');
@@ -769,12 +805,32 @@ mod test {
             let expected = format!("{sign}{}.{:06}", m / 1_000_000, m % 1_000_000);
             assert_eq!(String::from_utf8(out).unwrap(), expected);
         }
-        for n in [0, 9, 10, 99, 100, 12_345, u64::MAX] {
+        for n in [
+            0,
+            9,
+            10,
+            99,
+            100,
+            12_345,
+            99_999_999,
+            100_000_000,
+            1_700_000_000,
+            u64::MAX,
+        ] {
             let mut out = Vec::new();
             push_u64(&mut out, n);
             push_padded(&mut out, n, 6);
             push_padded(&mut out, n, 9);
-            assert_eq!(String::from_utf8(out).unwrap(), format!("{n}{n:06}{n:09}"));
+            push_fixed::<6>(&mut out, n % 1_000_000);
+            push_fixed::<9>(&mut out, n % 1_000_000_000);
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                format!(
+                    "{n}{n:06}{n:09}{:06}{:09}",
+                    n % 1_000_000,
+                    n % 1_000_000_000
+                )
+            );
         }
     }
 
