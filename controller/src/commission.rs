@@ -784,37 +784,31 @@ fn wanted_pdo(pdo: &PdoPlan) -> Vec<(ObjectAddr, SdoData)> {
     out
 }
 
-/// The CiA 301 re-mapping sequence of `pdo`, leaving out sub-indices the device lacks.
+/// The CiA 301 re-mapping sequence of `pdo`, leaving out sub-indices the device lacks: COB-ID
+/// invalid, count 0, the entries, the count, the transmission parameters, COB-ID valid — the
+/// objects of [`wanted_pdo`] reordered.
 fn remap_writes(
     pdo: &PdoPlan,
     comm: Index,
     map: Index,
     absent: &[ObjectAddr],
 ) -> Vec<(ObjectAddr, SdoData)> {
+    let wanted = wanted_pdo(pdo);
     let cob = comm.sub(pdo_communication::COB_ID);
+    let (mapping, parameters): (Vec<_>, Vec<_>) = wanted
+        .iter()
+        .copied()
+        .filter(|(a, _)| *a != cob)
+        .partition(|(a, _)| a.index == map);
+    let (count, entries) = mapping.split_at(1);
     let mut w = vec![
         (cob, SdoData::u32(PdoCobIdEntry::disabled(pdo.cob_id).0)),
         (map.sub(0), SdoData::u8(0)),
     ];
-    for (i, e) in pdo.entries.iter().enumerate() {
-        w.push((map.sub(i as u8 + 1), SdoData::u32(e.0)));
-    }
-    w.push((map.sub(0), SdoData::u8(pdo.entries.len() as u8)));
-    w.push((
-        comm.sub(pdo_communication::TRANSMISSION_TYPE),
-        SdoData::u8(pdo.transmission_type),
-    ));
-    if pdo.direction == Direction::Transmit {
-        w.push((
-            comm.sub(pdo_communication::INHIBIT_TIME),
-            SdoData::u16(pdo.inhibit_time_100us),
-        ));
-    }
-    w.push((
-        comm.sub(pdo_communication::EVENT_TIMER),
-        SdoData::u16(pdo.event_timer_ms),
-    ));
-    w.push((cob, SdoData::u32(PdoCobIdEntry::valid(pdo.cob_id).0)));
+    w.extend_from_slice(entries);
+    w.extend_from_slice(count);
+    w.extend(parameters);
+    w.push(wanted[0]);
     w.retain(|(a, _)| !absent.contains(a));
     w
 }
