@@ -96,3 +96,30 @@ pub fn program(name: &str) -> std::process::Command {
         None => std::process::Command::new(path),
     }
 }
+
+/// Environment variable naming the Python that has python-canopen (set by `vcan-tests/run`).
+pub const PYTHON_VAR: &str = "VCAN_PYTHON";
+
+/// A command that runs one of the suite's python-canopen scripts (`vcan-tests/py/NAME`).
+///
+/// # Panics
+/// `VCAN_PYTHON` is unset (the suite was not started through `vcan-tests/run`).
+pub fn python_script(name: &str) -> std::process::Command {
+    let python = std::env::var_os(PYTHON_VAR).unwrap_or_else(|| {
+        panic!(
+            "{PYTHON_VAR} is unset: run the suite through vcan-tests/run, which installs python-canopen"
+        )
+    });
+    let mut command = std::process::Command::new(python);
+    // Nothing to write next to the scripts: the VM shares this tree read-only.
+    command.env("PYTHONDONTWRITEBYTECODE", "1");
+    command.arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py").join(name));
+    command
+}
+
+/// One of the project's device descriptions (`protocol/eds/NAME`).
+pub fn eds(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../protocol/eds")
+        .join(name)
+}

@@ -217,8 +217,14 @@ pub fn run_ok(mut command: Command, timeout: Duration) -> String {
     while child.try_wait().ok().flatten().is_none() {
         if Instant::now() >= deadline {
             let _ = child.kill();
-            let _ = child.wait();
-            panic!("{description} did not finish within {timeout:?}");
+            let (stdout, stderr) = match child.wait_with_output() {
+                Ok(output) => (
+                    String::from_utf8_lossy(&output.stdout).into_owned(),
+                    String::from_utf8_lossy(&output.stderr).into_owned(),
+                ),
+                Err(e) => (String::new(), format!("(its output is lost: {e})")),
+            };
+            panic!("{description} did not finish within {timeout:?}; it wrote:\n{stdout}{stderr}");
         }
         std::thread::sleep(POLL);
     }

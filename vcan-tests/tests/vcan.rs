@@ -15,6 +15,7 @@
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
+//! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
 
 #[macro_use]
 #[path = "vcan/util.rs"]
@@ -32,6 +33,8 @@ mod config;
 mod faults;
 #[path = "vcan/interop.rs"]
 mod interop;
+#[path = "vcan/python_canopen.rs"]
+mod python_canopen;
 #[path = "vcan/smoke.rs"]
 mod smoke;
 #[path = "vcan/timing.rs"]

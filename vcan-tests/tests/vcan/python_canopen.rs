@@ -1,0 +1,182 @@
+//! A standard CANopen tool (python-canopen) against the rig: as a second master of the
+//! emulated drive, and as the vendor tool that left the nodes with another PDO layout.
+//!
+//! In the software-emulated VM the interpreter needs tens of seconds just to import
+//! python-canopen (hundreds of modules read through the VM's shared filesystem), so the scripts
+//! get minutes, and they print when they are ready.
+
+use std::time::Duration;
+
+use vcan_tests::candump::Log;
+use vcan_tests::canopen::{DriveCommand, DriveStatus, emcy_id};
+use vcan_tests::env::{eds, python_script};
+use vcan_tests::process::run_ok;
+use vcan_tests::rig::{self, DRIVE, Rig, RigSpec};
+
+/// The target velocity python-canopen sets, in the drive's units (µm/s): 50 mm/s.
+const TARGET_UM_S: i32 = 50_000;
+
+/// How long a script may take, imports included.
+const SCRIPT_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// SDO download requests from a client to `node` for an object of `index`, sent in `during`.
+fn sdo_downloads(log: &Log, node: u8, index: u16, during: std::ops::Range<Duration>) -> usize {
+    let [lo, hi] = index.to_le_bytes();
+    log.with_id(0x600 + u16::from(node))
+        .filter(|r| during.contains(&r.time))
+        .filter(|r| r.data.len() == 8 && r.data[0] & 0xE0 == 0x20 && r.data[1..3] == [lo, hi])
+        .count()
+}
+
+/// Everything a log can hold.
+const ALL_TIME: std::ops::Range<Duration> = Duration::ZERO..Duration::MAX;
+
+vcan_test!(
+    python_canopen_enables_the_drive_in_profile_velocity_and_it_holds_the_target,
+    |dir| {
+        let mut rig = Rig::new(dir, RigSpec::default());
+        rig.start_drive();
+        std::thread::sleep(Duration::from_millis(500));
+        let mut script = python_script("cia402_profile_velocity.py");
+        script
+            .args(["--iface", &rig.spec.control, "--node"])
+            .arg(rig.spec.nodes.drive.to_string())
+            .arg("--eds")
+            .arg(eds("drive.eds"))
+            .args(["--velocity", &TARGET_UM_S.to_string(), "--hold", "1.5"])
+            // The drive's TPDOs are synchronous: every SYNC brings two frames that the
+            // interpreter decodes, which a software-emulated VM cannot keep up with at 100 Hz.
+            .args(["--sync-period", "0.05"]);
+        let out = run_ok(script, SCRIPT_TIMEOUT);
+        eprintln!("python-canopen:\n{out}");
+        rig.hold(Duration::from_millis(300), &[DRIVE]);
+        let nodes = rig.spec.nodes;
+        let recording = rig.stop();
+        let log = &recording.control;
+
+        assert_eq!(
+            log.count(emcy_id(nodes.drive)),
+            0,
+            "the drive sent an emergency while python-canopen drove it"
+        );
+        assert!(
+            sdo_downloads(log, nodes.drive, 0x60FF, ALL_TIME) >= 1,
+            "python-canopen never wrote the target velocity 0x60FF by SDO"
+        );
+        // From the drive's TPDO1: enabled, then at the target within 2 % once the servo settled.
+        let statuses: Vec<_> = log
+            .with_id(nodes.drive_tpdo1())
+            .filter_map(|r| DriveStatus::decode(r).map(|s| (r.time, s)))
+            .collect();
+        let enabled = statuses
+            .iter()
+            .find(|(_, s)| s.operation_enabled())
+            .map(|(t, _)| *t)
+            .expect("the drive never reported operation enabled");
+        let disabled = statuses
+            .iter()
+            .find(|(t, s)| *t > enabled && !s.operation_enabled())
+            .map(|(t, _)| *t)
+            .expect("python-canopen never disabled the drive");
+        let first = statuses
+            .iter()
+            .find(|(t, s)| {
+                *t > enabled && *t < disabled && s.velocity_um_s.abs_diff(TARGET_UM_S) <= 1_000
+            })
+            .map(|(t, _)| *t)
+            .expect("velocity actual never reached the target");
+        // Once there, it stays there until the drive is disabled.
+        for (t, s) in statuses
+            .iter()
+            .filter(|(t, _)| *t >= first && *t < disabled)
+        {
+            assert!(
+                s.velocity_um_s.abs_diff(TARGET_UM_S) <= 1_000,
+                "velocity actual {} µm/s at {t:?} (target {TARGET_UM_S})",
+                s.velocity_um_s
+            );
+        }
+        assert!(
+            disabled - first > Duration::from_millis(1000),
+            "at the target for only {:?}",
+            disabled - first
+        );
+        eprintln!(
+            "enabled at {enabled:?}, at the target {:?} later, held {:?} until disabled",
+            first - enabled,
+            disabled - first
+        );
+    }
+);
+
+vcan_test!(
+    the_controller_restores_its_layout_after_a_vendor_tool_remapped_every_node,
+    |dir| {
+        let mut rig = Rig::new(dir, RigSpec::default());
+        rig.start_drive();
+        rig.start_encoders();
+        std::thread::sleep(Duration::from_millis(500));
+        let nodes = rig.spec.nodes;
+        let mut remap = python_script("remap.py");
+        remap
+            .args(["--iface", &rig.spec.control, "--drive"])
+            .arg(nodes.drive.to_string())
+            .arg(eds("drive.eds"))
+            .arg("--encoder")
+            .arg(nodes.cart_encoder.to_string())
+            .arg(eds("linear-encoder.eds"))
+            .arg("--encoder")
+            .arg(nodes.pendulum_encoder.to_string())
+            .arg(eds("encoder.eds"));
+        let out = run_ok(remap, SCRIPT_TIMEOUT);
+        eprintln!("python-canopen:\n{out}");
+        for node in [nodes.drive, nodes.cart_encoder, nodes.pendulum_encoder] {
+            assert!(
+                out.contains(&format!(" {node}: remapped")),
+                "python-canopen did not remap node {node}:\n{out}"
+            );
+        }
+        rig.start_controller();
+        rig.wait_balancing();
+        rig.hold(Duration::from_secs(5), &rig::ALL);
+        let recording = rig.stop();
+        let log = &recording.control;
+        // The vendor tool changed what the catalogue needs, and the controller wrote it back.
+        // The controller's boot begins by reading the drive's device type (0x1000), which the
+        // tool never reads.
+        let booted = log
+            .with_id(0x600 + u16::from(nodes.drive))
+            .find(|r| r.data.len() == 8 && r.data[0] == 0x40 && r.data[1..4] == [0x00, 0x10, 0])
+            .map(|r| r.time)
+            .expect("the controller never read the drive's device type");
+        for (node, object) in [
+            (nodes.drive, 0x1600),
+            (nodes.drive, 0x1A00),
+            (nodes.cart_encoder, 0x1800),
+            (nodes.pendulum_encoder, 0x1800),
+        ] {
+            let by_tool = sdo_downloads(log, node, object, Duration::ZERO..booted);
+            let by_controller = sdo_downloads(log, node, object, booted..Duration::MAX);
+            eprintln!(
+                "node {node}, 0x{object:04X}: {by_tool} SDO writes by the tool, {by_controller} by the controller"
+            );
+            assert!(
+                by_tool > 0,
+                "the tool never wrote 0x{object:04X} of node {node}"
+            );
+            assert!(
+                by_controller > 0,
+                "the controller did not write 0x{object:04X} of node {node} back"
+            );
+        }
+        // Balancing with the catalogue's layout: the drive's RPDO1 frames decode as its command.
+        let enabled = rig::enabled_at(log, &nodes).expect("operation enabled");
+        let commands = log
+            .with_id(nodes.drive_rpdo1())
+            .filter(|r| r.time > enabled)
+            .filter(|r| DriveCommand::decode(r).is_some())
+            .count();
+        assert!(commands > 400, "{commands} drive commands after enabling");
+        eprintln!("{commands} drive commands in the catalogue's layout after enabling");
+    }
+);
