@@ -5,12 +5,12 @@
 //! python-canopen (hundreds of modules read through the VM's shared filesystem), so the scripts
 //! get minutes, and they print when they are ready.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use vcan_tests::candump::Log;
 use vcan_tests::canopen::{DriveCommand, DriveStatus, emcy_id};
 use vcan_tests::env::{eds, python_script};
-use vcan_tests::process::run_ok;
+use vcan_tests::process::{Proc, run_ok};
 use vcan_tests::rig::{self, DRIVE, Rig, RigSpec};
 
 /// The target velocity python-canopen sets, in the drive's units (µm/s): 50 mm/s.
@@ -178,5 +178,57 @@ vcan_test!(
             .count();
         assert!(commands > 400, "{commands} drive commands after enabling");
         eprintln!("{commands} drive commands in the catalogue's layout after enabling");
+    }
+);
+
+/// The node ID the python-canopen slave takes: one the rig does not use.
+const PYTHON_NODE: u8 = 9;
+
+vcan_test!(
+    probe_reads_the_long_strings_of_a_python_canopen_slave_with_segmented_transfers,
+    |dir| {
+        let mut rig = Rig::new(dir, RigSpec::default());
+        rig.start_drive();
+        rig.start_encoders();
+        let name = "python-canopen LocalNode standing in for a rotary encoder";
+        let mut slave = python_script("slave.py");
+        slave
+            .args(["--iface", &rig.spec.control, "--node"])
+            .arg(PYTHON_NODE.to_string())
+            .arg("--eds")
+            .arg(eds("encoder.eds"))
+            .args(["--name", name]);
+        let mut slave = Proc::spawn("python-canopen-slave", slave, dir.path());
+        let ready = Instant::now() + SCRIPT_TIMEOUT;
+        while !slave.stdout_text().contains("ready") {
+            slave.assert_running("before it was ready");
+            assert!(
+                Instant::now() < ready,
+                "the python-canopen slave was not ready in time"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let mut probe = vcan_tests::env::program("controller");
+        probe.args(["probe", "--all", "--iface", &rig.spec.control]);
+        let out = run_ok(probe, Duration::from_secs(60));
+        eprintln!("controller probe --all:\n{out}");
+        slave.assert_running("after the probe");
+        slave.signal(libc::SIGTERM);
+        rig.hold(Duration::from_millis(100), &[DRIVE]);
+        let _ = rig.stop();
+        let line = out
+            .lines()
+            .find(|l| {
+                l.trim_start()
+                    .starts_with(&format!("node {PYTHON_NODE:3}:"))
+            })
+            .unwrap_or_else(|| panic!("probe did not find node {PYTHON_NODE}:\n{out}"));
+        assert!(line.contains(name), "no device name `{name}` in `{line}`");
+        assert!(
+            out.contains("hardware python-canopen hardware")
+                && out.contains("software python-canopen software"),
+            "the versions were not read:\n{out}"
+        );
+        assert!(out.contains("4 node(s) found"), "{out}");
     }
 );
