@@ -58,7 +58,12 @@ impl Candump {
         while iface::receivers(iface_name) <= before {
             proc.assert_running("candump starting");
             if Instant::now() >= deadline {
-                panic!("candump on {iface_name} is not listening after 10 s");
+                panic!(
+                    "candump on {iface_name} is not listening after 10 s ({before} receivers \
+                     before it, {} now):\n{}",
+                    iface::receivers(iface_name),
+                    std::fs::read_to_string("/proc/net/can/rcvlist_all").unwrap_or_default()
+                );
             }
             std::thread::sleep(POLL);
         }

@@ -18,6 +18,7 @@ pub mod capture;
 pub mod configs;
 pub mod cycles;
 pub mod env;
+pub mod gateway;
 pub mod iface;
 pub mod process;
 pub mod rig;

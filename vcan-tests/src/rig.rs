@@ -22,6 +22,7 @@ use crate::candump::Log;
 use crate::canopen::{DriveStatus, Nodes, heartbeat_id, heartbeat_state, nmt_state};
 use crate::capture::Candump;
 use crate::env::{bin, program as program_command};
+use crate::gateway::Gateway;
 use crate::process::Proc;
 use crate::testdir::TestDir;
 
@@ -215,12 +216,23 @@ impl Rig {
     }
 
     fn command(&self, program: &str, subcommand: Option<&str>, plant_link: bool) -> Command {
+        self.command_on(&self.spec.control, program, subcommand, plant_link)
+    }
+
+    /// The command line of `program` with `control` as its control bus.
+    fn command_on(
+        &self,
+        control: &str,
+        program: &str,
+        subcommand: Option<&str>,
+        plant_link: bool,
+    ) -> Command {
         let mut command = program_command(program);
         if let Some(subcommand) = subcommand {
             command.arg(subcommand);
         }
         if self.spec.iface_args {
-            command.args(["--iface", &self.spec.control]);
+            command.args(["--iface", control]);
             if plant_link {
                 command.args(["--plant-link", &self.spec.plant_link]);
             }
@@ -267,6 +279,15 @@ impl Rig {
     pub fn start_controller(&mut self) {
         let mut command = self.command(CONTROLLER, Some("run"), false);
         command.args(&self.spec.controller_args);
+        self.launch(CONTROLLER, command);
+    }
+
+    /// Start (or restart) `controller run` in the gateway's namespace, on its far end: a
+    /// controller on another host, reaching the control bus through the CAN gateway.
+    pub fn start_controller_through(&mut self, gateway: &Gateway) {
+        let mut command = self.command_on(&gateway.far, CONTROLLER, Some("run"), false);
+        command.args(&self.spec.controller_args);
+        let command = gateway.wrap(&command);
         self.launch(CONTROLLER, command);
     }
 

@@ -14,6 +14,7 @@
 //! | `faults` | kill -9 of each program, and a restarted emulator, judged from the candump logs |
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
+//! | `gateway` | the controller in its own network namespace, through vxcan and the kernel's CAN gateway: boots, balances, the hop measured |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
 //! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
 
@@ -31,6 +32,8 @@ mod boot;
 mod config;
 #[path = "vcan/faults.rs"]
 mod faults;
+#[path = "vcan/gateway.rs"]
+mod gateway;
 #[path = "vcan/interop.rs"]
 mod interop;
 #[path = "vcan/python_canopen.rs"]
