@@ -8,6 +8,7 @@ pub mod decode;
 pub mod design;
 pub mod identify;
 pub mod probe;
+pub mod realtime;
 pub mod run;
 pub mod timing;
 

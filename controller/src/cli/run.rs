@@ -29,6 +29,12 @@ pub struct Args {
     /// Stop cleanly after this many seconds of balancing (default: until SIGINT/SIGTERM).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
+    /// Run the loop SCHED_FIFO at this priority (1..=99), with its memory locked.
+    #[arg(long, value_name = "PRIO")]
+    pub realtime: Option<u8>,
+    /// Pin the process to this CPU (with `--realtime`).
+    #[arg(long, value_name = "N", requires = "realtime")]
+    pub cpu: Option<usize>,
 }
 
 /// Run `controller run`.
@@ -49,7 +55,17 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     }
     let plan = crate::plan::plan(&config).map_err(Failure::usage)?;
     let devices = device_facts(&config)?;
+    let realtime = args
+        .realtime
+        .map(|priority| super::realtime::Realtime::new(priority, args.cpu))
+        .transpose()
+        .map_err(Failure::usage)?;
     super::init_tracing();
+    // Before the runtime: the threads it starts inherit the policy, the affinity and the lock.
+    if let Some(realtime) = realtime {
+        let applied = realtime.apply().map_err(Failure::runtime)?;
+        eprintln!("controller: real-time: {applied}");
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
