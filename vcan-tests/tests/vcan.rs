@@ -15,6 +15,7 @@
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
 //! | `gateway` | the controller in its own network namespace, through vxcan and the kernel's CAN gateway: boots, balances, the hop measured |
+//! | `reaction` | benchmark: the controller's reaction and SYNC timing against a minimal blocking-socket loop, alternating |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
 //! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
 
@@ -38,6 +39,8 @@ mod gateway;
 mod interop;
 #[path = "vcan/python_canopen.rs"]
 mod python_canopen;
+#[path = "vcan/reaction.rs"]
+mod reaction;
 #[path = "vcan/smoke.rs"]
 mod smoke;
 #[path = "vcan/timing.rs"]

@@ -1,0 +1,142 @@
+//! The loop at the floor: the controller's reaction (the receive timestamp of a cycle's last
+//! encoder frame to its command on the bus) and its SYNC timing, against a minimal loop on a
+//! blocking raw socket doing the same decode, multiply and encode (`floor-loop`), alternating
+//! in one run on the same emulators. A benchmark: it prints the figures and judges only that
+//! each loop ran; the ratio moves with the host's load.
+
+use std::time::Duration;
+
+use vcan_tests::candump::Log;
+use vcan_tests::canopen::{DriveStatus, SYNC};
+use vcan_tests::env::program;
+use vcan_tests::process::run_ok;
+use vcan_tests::rig::{self, CONTROLLER, Rig, RigSpec};
+
+/// How long each loop runs per round.
+const RUN: Duration = Duration::from_secs(15);
+const ROUNDS: usize = 2;
+
+/// Per-cycle figures of one window of the log, µs.
+#[derive(Debug, Default)]
+struct Figures {
+    reaction: Vec<f64>,
+    sync_error: Vec<f64>,
+}
+
+/// Cycles in `[from, to)`: the reaction from the later of the two encoder frames after each
+/// SYNC to the first command after it (before the next SYNC), and each SYNC interval's
+/// distance from the period.
+fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Duration) -> Figures {
+    let window: Vec<_> = log
+        .records
+        .iter()
+        .filter(|r| r.time >= from && r.time < to)
+        .collect();
+    let syncs: Vec<usize> = (0..window.len())
+        .filter(|&i| window[i].id as u16 == SYNC)
+        .collect();
+    let mut out = Figures::default();
+    let ts = 10_000.0;
+    for pair in syncs.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        out.sync_error
+            .push(((window[b].time - window[a].time).as_secs_f64() * 1e6 - ts).abs());
+        let cycle = &window[a + 1..b];
+        let last_encoder = nodes
+            .encoder_tpdos()
+            .map(|id| cycle.iter().position(|r| r.id as u16 == id));
+        let [Some(c), Some(p)] = last_encoder else {
+            continue;
+        };
+        let last = c.max(p);
+        if let Some(command) = cycle[last..]
+            .iter()
+            .find(|r| r.id as u16 == nodes.drive_rpdo1())
+        {
+            out.reaction
+                .push((command.time - cycle[last].time).as_secs_f64() * 1e6);
+        }
+    }
+    out
+}
+
+fn quantiles(values: &mut [f64]) -> (f64, f64, f64) {
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99), at(1.0))
+}
+
+vcan_test!(
+    the_controllers_reaction_against_a_minimal_blocking_loop,
+    |dir| {
+        let mut rig = Rig::new(dir, RigSpec::default());
+        rig.start_drive();
+        rig.start_encoders();
+        let nodes = rig.spec.nodes;
+        let mut windows = Vec::new();
+        for round in 0..ROUNDS {
+            let started = rig::wall_now();
+            rig.start_controller();
+            // This round's enabling (the log still holds the last round's).
+            let enabled_since = |log: &Log| {
+                log.with_id(nodes.drive_tpdo1())
+                    .filter(|r| r.time > started)
+                    .find(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
+                    .map(|r| r.time)
+            };
+            let log = rig.wait_for(rig::BOOT_TIMEOUT, "operation enabled", |log| {
+                enabled_since(log).is_some()
+            });
+            let from = enabled_since(&log).expect("operation enabled");
+            rig.hold(RUN, &rig::ALL);
+            let to = rig::wall_now();
+            rig.proc(CONTROLLER).stop(Duration::from_secs(10));
+            windows.push(("controller", round, from, to));
+
+            std::thread::sleep(Duration::from_millis(500));
+            let mut floor = program("floor-loop");
+            floor.args(["--iface", &rig.spec.control, "--seconds"]);
+            floor.arg(RUN.as_secs_f64().to_string());
+            let from = rig::wall_now() + Duration::from_millis(500);
+            let out = run_ok(floor, RUN + Duration::from_secs(30));
+            let to = rig::wall_now();
+            eprintln!("[reaction] round {round}: {}", out.trim());
+            windows.push(("floor-loop", round, from, to));
+        }
+        let recording = rig.stop();
+        let mut by_loop: std::collections::BTreeMap<&str, Figures> = Default::default();
+        for (name, round, from, to) in windows {
+            let f = figures(&recording.control, &nodes, from, to);
+            eprintln!(
+                "[reaction] round {round} {name}: {} cycles with a reaction, {} SYNC intervals",
+                f.reaction.len(),
+                f.sync_error.len()
+            );
+            assert!(
+                f.reaction.len() > 500,
+                "{name} round {round}: only {} cycles measured",
+                f.reaction.len()
+            );
+            let all = by_loop.entry(name).or_default();
+            all.reaction.extend(f.reaction);
+            all.sync_error.extend(f.sync_error);
+        }
+        let mut rows = Vec::new();
+        for (name, f) in &mut by_loop {
+            let reaction = quantiles(&mut f.reaction);
+            let sync = quantiles(&mut f.sync_error);
+            eprintln!(
+                "[reaction] {name:10}: reaction p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
+                 SYNC interval error p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+                reaction.0, reaction.1, reaction.2, sync.0, sync.1, sync.2
+            );
+            rows.push(reaction);
+        }
+        let (controller, floor) = (rows[0], rows[1]);
+        eprintln!(
+            "[reaction] controller / floor: p50 {:.2}×, p99 {:.2}×",
+            controller.0 / floor.0,
+            controller.1 / floor.1
+        );
+    }
+);
