@@ -16,7 +16,7 @@ use std::fmt;
 use protocol::catalogue::{Catalogue, PdoSettings};
 use protocol::od::{self, Index, ObjectAddr, pdo_communication};
 use protocol::pdo::{MappingEntry, PdoCobIdEntry};
-use protocol::sdo::{AbortCode, SdoData};
+use protocol::sdo::{AbortCode, SdoData, widen_u32};
 use protocol::{CobId, NodeId};
 
 /// Which way a PDO goes, seen from the device.
@@ -288,10 +288,10 @@ impl Transfer {
 }
 
 /// How a transfer ended.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Reply {
-    /// An upload's data.
-    Data(SdoData),
+    /// An upload's data, of any length.
+    Data(Vec<u8>),
     /// A download was confirmed.
     Written,
     /// The server aborted it.
@@ -505,7 +505,7 @@ impl Commissioning {
                 self.stage = Stage::ValueRead;
                 Step::Ask(Transfer::Upload(addr))
             }
-            (Stage::ValueRead, Some(Reply::Data(held))) if same(held, value) => {
+            (Stage::ValueRead, Some(Reply::Data(held))) if same(&held, value) => {
                 self.tally.unchanged += 1;
                 Step::Settled
             }
@@ -524,13 +524,13 @@ impl Commissioning {
             (Stage::ValueWrite, Some(Reply::Abort(code))) => {
                 Step::Fail(refused(addr, name, value, code))
             }
-            (Stage::ValueVerify, Some(Reply::Data(held))) if same(held, value) => Step::Settled,
+            (Stage::ValueVerify, Some(Reply::Data(held))) if same(&held, value) => Step::Settled,
             (Stage::ValueVerify, Some(Reply::Abort(AbortCode::WRITE_ONLY))) => Step::Settled,
             (Stage::ValueVerify, Some(Reply::Data(held))) => Step::Fail(CommissionError::NotKept {
                 addr,
                 what: name.to_string(),
-                want: show(value),
-                got: show(held),
+                want: show(value.as_bytes()),
+                got: show(&held),
             }),
             (Stage::ValueVerify, Some(Reply::Abort(code))) => {
                 Step::Fail(unreadable(addr, name, code))
@@ -557,7 +557,7 @@ impl Commissioning {
             Stage::PdoRead { reads, held } => {
                 let addr = reads[held.len()];
                 match reply {
-                    Some(Reply::Data(data)) => held.push(data.to_u32_lossy()),
+                    Some(Reply::Data(data)) => held.push(widen_u32(&data)),
                     // A sub-index the device lacks (an RPDO without inhibit time) holds 0.
                     Some(Reply::Abort(code)) if is_absent(code) && addr.sub != 1 => held.push(None),
                     Some(Reply::Abort(code)) => return Step::Fail(unreadable(addr, &what, code)),
@@ -572,9 +572,10 @@ impl Commissioning {
                         .zip(held.iter())
                         .all(|((addr, value), held)| match held {
                             Some(h) => {
-                                value.to_u32_lossy() == Some(*h) || ignored_bits(*addr, *h, *value)
+                                widen_u32(value.as_bytes()) == Some(*h)
+                                    || ignored_bits(*addr, *h, *value)
                             }
-                            None => value.to_u32_lossy() == Some(0),
+                            None => widen_u32(value.as_bytes()) == Some(0),
                         });
                 if matches {
                     self.tally.unchanged += 1;
@@ -621,16 +622,14 @@ impl Commissioning {
                 let (addr, value) = checks[*next - 1];
                 match reply {
                     Some(Reply::Data(held))
-                        if same(held, value)
-                            || held
-                                .to_u32_lossy()
-                                .is_some_and(|h| ignored_bits(addr, h, value)) => {}
+                        if same(&held, value)
+                            || widen_u32(&held).is_some_and(|h| ignored_bits(addr, h, value)) => {}
                     Some(Reply::Data(held)) => {
                         return Step::Fail(CommissionError::NotKept {
                             addr,
                             what,
-                            want: show(value),
-                            got: show(held),
+                            want: show(value.as_bytes()),
+                            got: show(&held),
                         });
                     }
                     Some(Reply::Abort(code)) => return Step::Fail(unreadable(addr, &what, code)),
@@ -665,7 +664,7 @@ impl Commissioning {
             (Stage::DisableRead, Some(Reply::Abort(code))) => {
                 Step::Fail(unreadable(addr, &what, code))
             }
-            (Stage::DisableRead, Some(Reply::Data(data))) => match data.to_u32_lossy() {
+            (Stage::DisableRead, Some(Reply::Data(data))) => match widen_u32(&data) {
                 Some(raw) if !PdoCobIdEntry(raw).is_valid() => {
                     self.tally.unchanged += 1;
                     Step::Settled
@@ -681,14 +680,14 @@ impl Commissioning {
                     addr,
                     what,
                     want: "a 32-bit COB-ID".into(),
-                    got: show(data),
+                    got: show(&data),
                 }),
             },
             (Stage::DisableWrite, Some(Reply::Written)) => {
                 self.stage = Stage::DisableVerify;
                 Step::Ask(Transfer::Upload(addr))
             }
-            (Stage::DisableVerify, Some(Reply::Data(data))) => match data.to_u32_lossy() {
+            (Stage::DisableVerify, Some(Reply::Data(data))) => match widen_u32(&data) {
                 Some(raw) if !PdoCobIdEntry(raw).is_valid() => {
                     self.tally.disabled += 1;
                     Step::Settled
@@ -697,7 +696,7 @@ impl Commissioning {
                     addr,
                     what,
                     want: "the invalid bit (31) set".into(),
-                    got: show(data),
+                    got: show(&data),
                 }),
             },
             (Stage::DisableVerify, Some(Reply::Abort(code))) => {
@@ -818,21 +817,20 @@ fn remap_writes(
 fn ignored_bits(addr: ObjectAddr, held: u32, wanted: SdoData) -> bool {
     addr.sub == pdo_communication::COB_ID
         && (0x1400..0x1C00).contains(&addr.index.0)
-        && wanted
-            .to_u32_lossy()
-            .is_some_and(|w| (w ^ held) & !PdoCobIdEntry::NO_RTR == 0)
+        && widen_u32(wanted.as_bytes()).is_some_and(|w| (w ^ held) & !PdoCobIdEntry::NO_RTR == 0)
 }
 
 /// Two SDO values hold the same number (a device may answer in a wider type, or without a size).
-fn same(held: SdoData, wanted: SdoData) -> bool {
-    held.as_bytes() == wanted.as_bytes()
-        || (held.to_u32_lossy().is_some() && held.to_u32_lossy() == wanted.to_u32_lossy())
+fn same(held: &[u8], wanted: SdoData) -> bool {
+    held == wanted.as_bytes()
+        || (widen_u32(held).is_some() && widen_u32(held) == widen_u32(wanted.as_bytes()))
 }
 
-fn show(value: SdoData) -> String {
-    match value.to_u32_lossy() {
+/// Show a value as a number when it is one of 1..=4 bytes, as its bytes otherwise.
+pub fn show(value: &[u8]) -> String {
+    match widen_u32(value) {
         Some(v) => format!("0x{v:X}"),
-        None => format!("{:02X?}", value.as_bytes()),
+        None => format!("{value:02X?}"),
     }
 }
 
@@ -840,7 +838,7 @@ fn refused(addr: ObjectAddr, what: &str, value: SdoData, code: AbortCode) -> Com
     CommissionError::Refused {
         addr,
         what: what.to_string(),
-        value: show(value),
+        value: show(value.as_bytes()),
         code: code.0,
         meaning: meaning(code),
     }
@@ -852,23 +850,6 @@ fn unreadable(addr: ObjectAddr, what: &str, code: AbortCode) -> CommissionError 
         what: what.to_string(),
         code: code.0,
         meaning: meaning(code),
-    }
-}
-
-/// The unsigned value of up to four little-endian bytes.
-trait Widen {
-    fn to_u32_lossy(&self) -> Option<u32>;
-}
-
-impl Widen for SdoData {
-    fn to_u32_lossy(&self) -> Option<u32> {
-        let b = self.as_bytes();
-        if b.is_empty() || b.len() > 4 {
-            return None;
-        }
-        let mut raw = [0u8; 4];
-        raw[..b.len()].copy_from_slice(b);
-        Some(u32::from_le_bytes(raw))
     }
 }
 

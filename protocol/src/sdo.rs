@@ -376,6 +376,17 @@ impl SdoData {
     }
 }
 
+/// Read 1..=4 little-endian bytes as an unsigned number, whatever width a device answered in;
+/// `None` for no bytes or more than four.
+pub fn widen_u32(bytes: &[u8]) -> Option<u32> {
+    if bytes.is_empty() || bytes.len() > 4 {
+        return None;
+    }
+    let mut raw = [0u8; 4];
+    raw[..bytes.len()].copy_from_slice(bytes);
+    Some(u32::from_le_bytes(raw))
+}
+
 /// A read/write view of an SDO payload (request or response).
 ///
 /// After [`Packet::new_checked`] succeeds no accessor panics.

@@ -19,9 +19,10 @@ use protocol::sdo::SdoData;
 use tokio::time::{Instant, sleep_until};
 
 use super::{Failure, load_config};
-use crate::commission::{self, Commissioning, NodePlan, Reply, Setting};
+use crate::commission::{self, NodePlan, Setting};
 use crate::master::boot;
-use crate::master::sdo::{SdoClient, SdoError, Transfer};
+use crate::master::configure::{Configure, ConfigureError};
+use crate::master::sdo::SdoClient;
 use crate::scan::{NodeReport, Read, ScanConfig, Scanner};
 
 /// Arguments of `controller probe`.
@@ -244,53 +245,53 @@ fn print_node(id: u8, r: &NodeReport) {
     }
 }
 
-/// What commissioning `plan` would write into its node now: its conversation with the node's
-/// reads answered by the node and its writes kept here (a read of a written object gives
-/// the written value), so nothing reaches the node but uploads.
+/// What commissioning `plan` would write into its node now: the configure step's own
+/// conversation as a preview ([`Configure::preview`]), its reads answered by the node over the
+/// master's SDO client and its writes kept, so nothing reaches the node but uploads. Frames
+/// other than SDO answers are dropped (the probe starts nothing, so nothing else concerns it).
 async fn preview<B: Bus>(
     bus: &mut B,
     config: &rig::Config,
     plan: &NodePlan,
     timeout: Duration,
 ) -> Result<Result<Vec<(ObjectAddr, SdoData)>, commission::CommissionError>, Failure> {
-    let mut conversation = Commissioning::new(plan);
-    let mut written: Vec<(ObjectAddr, SdoData)> = Vec::new();
-    let mut reply = None;
-    let mut sdo = Sdo {
-        bus,
-        catalogue: &config.catalogue,
-        timeout,
-    };
+    let bus_error = |e: bus::Error| Failure::runtime(anyhow::anyhow!("{e}"));
+    let started = Instant::now();
+    let since = || Instant::now().saturating_duration_since(started);
+    let mut step = Configure::preview(plan.clone(), 0);
+    let mut sdo = SdoClient::new(timeout);
+    let mut frames: Vec<Frame> = Vec::new();
+    let mut ended = step.start(Duration::ZERO, &mut sdo, &mut frames);
     loop {
-        match conversation.next(reply.take()) {
-            commission::Next::Transfer(commission::Transfer::Download(addr, data)) => {
-                written.retain(|(a, _)| *a != addr);
-                written.push((addr, data));
-                reply = Some(Reply::Written);
+        for frame in frames.drain(..) {
+            bus.send(&frame).await.map_err(bus_error)?;
+        }
+        match ended.take() {
+            None => {}
+            Some(Ok(_)) => return Ok(Ok(step.writes().to_vec())),
+            Some(Err(ConfigureError::Commission(e))) => return Ok(Err(e)),
+            Some(Err(ConfigureError::Sdo(e))) => {
+                return Err(Failure::runtime(anyhow::anyhow!(
+                    "node {}: {e}",
+                    plan.node.get()
+                )));
             }
-            commission::Next::Transfer(commission::Transfer::Upload(addr)) => {
-                if let Some((_, data)) = written.iter().find(|(a, _)| *a == addr) {
-                    reply = Some(Reply::Data(*data));
-                    continue;
+        }
+        let mut done = Vec::new();
+        let deadline = started + sdo.next_deadline().unwrap_or(Duration::ZERO);
+        tokio::select! {
+            r = bus.recv() => {
+                let r = r.map_err(bus_error)?;
+                if let Message::SdoResponse { node, .. } = config.catalogue.classify(&r.frame) {
+                    done.extend(sdo.on_response(since(), node, r.frame.data(), &mut frames));
                 }
-                reply = Some(match sdo.transfer(Transfer::read(plan.node, addr)).await {
-                    Ok(data) => Reply::Data(data.unwrap_or(SdoData::u32(0))),
-                    Err(ProbeError::Sdo(SdoError::Abort { code, .. })) => {
-                        Reply::Abort(protocol::sdo::AbortCode(code))
-                    }
-                    Err(ProbeError::Sdo(e)) => {
-                        return Err(Failure::runtime(anyhow::anyhow!(
-                            "node {}: {e}",
-                            plan.node.get()
-                        )));
-                    }
-                    Err(ProbeError::Bus(e)) => {
-                        return Err(Failure::runtime(anyhow::anyhow!("{e}")));
-                    }
-                });
             }
-            commission::Next::Done(_) => return Ok(Ok(written)),
-            commission::Next::Failed(e) => return Ok(Err(e)),
+            () = sleep_until(deadline) => sdo.poll(since(), &mut frames, &mut done),
+        }
+        for d in &done {
+            if ended.is_none() {
+                ended = step.on_done(since(), d, &mut sdo, &mut frames);
+            }
         }
     }
 }
@@ -307,7 +308,7 @@ fn print_plan(
                     "  0x{:04X}:{:02X} {name} = {}",
                     addr.index.0,
                     addr.sub,
-                    show(*value)
+                    commission::show(value.as_bytes())
                 );
             }
             Setting::Pdo(p) => println!(
@@ -337,67 +338,11 @@ fn print_plan(
                     "    0x{:04X}:{:02X} ← {}",
                     addr.index.0,
                     addr.sub,
-                    show(*value)
+                    commission::show(value.as_bytes())
                 );
             }
         }
         Err(e) => println!("  the plan cannot be applied: {e}"),
-    }
-}
-
-fn show(value: SdoData) -> String {
-    match value.to_u32() {
-        Ok(v) => format!("0x{v:X}"),
-        Err(_) => format!("{:02X?}", value.as_bytes()),
-    }
-}
-
-/// Why a probe transfer failed.
-#[derive(Debug, thiserror::Error)]
-enum ProbeError {
-    #[error("{0}")]
-    Sdo(SdoError),
-    #[error("{0}")]
-    Bus(bus::Error),
-}
-
-/// Expedited SDO transfers one at a time over a bus: the master's sans-I/O client, driven here
-/// by the bus and tokio's clock. Frames other than the answer are dropped (the probe starts
-/// nothing, so nothing else concerns it).
-struct Sdo<'a, B: Bus> {
-    bus: &'a mut B,
-    catalogue: &'a protocol::catalogue::Catalogue,
-    timeout: Duration,
-}
-
-impl<B: Bus> Sdo<'_, B> {
-    /// Run `transfer` to its end: the value read (`None` for a write).
-    async fn transfer(&mut self, transfer: Transfer) -> Result<Option<SdoData>, ProbeError> {
-        let started = Instant::now();
-        let since = || Instant::now().saturating_duration_since(started);
-        let mut client = SdoClient::new(self.timeout);
-        let mut frames: Vec<Frame> = Vec::new();
-        let mut done = Vec::new();
-        client.submit(Duration::ZERO, 0, transfer, &mut frames);
-        loop {
-            for frame in frames.drain(..) {
-                self.bus.send(&frame).await.map_err(ProbeError::Bus)?;
-            }
-            if let Some(d) = done.pop() {
-                let d: crate::master::sdo::Done = d;
-                return d.outcome.map_err(ProbeError::Sdo);
-            }
-            let deadline = started + client.next_deadline().unwrap_or(Duration::ZERO);
-            tokio::select! {
-                r = self.bus.recv() => {
-                    let r = r.map_err(ProbeError::Bus)?;
-                    if let Message::SdoResponse { node, response } = self.catalogue.classify(&r.frame) {
-                        done.extend(client.on_response(since(), node, &response, &mut frames));
-                    }
-                }
-                () = sleep_until(deadline) => client.poll(since(), &mut frames, &mut done),
-            }
-        }
     }
 }
 

@@ -8,7 +8,7 @@ use protocol::catalogue::Catalogue;
 use protocol::cia402::ModeOfOperation;
 use protocol::od::{self, ObjectAddr};
 use protocol::pdo::{MappingEntry, PdoCobIdEntry};
-use protocol::sdo::{AbortCode, SdoData};
+use protocol::sdo::{AbortCode, widen_u32};
 
 use super::*;
 
@@ -141,7 +141,7 @@ impl Device {
             return Reply::Abort(AbortCode::SUBINDEX_DOES_NOT_EXIST);
         };
         match transfer {
-            Transfer::Upload(_) => Reply::Data(SdoData::from_slice(&held).unwrap()),
+            Transfer::Upload(_) => Reply::Data(held),
             Transfer::Download(_, data) => {
                 if let Some((_, code)) = self.refuse.iter().find(|(k, _)| *k == key) {
                     return Reply::Abort(*code);
@@ -152,11 +152,7 @@ impl Device {
                 if data.as_bytes().len() != held.len() {
                     return Reply::Abort(AbortCode::LENGTH_MISMATCH);
                 }
-                let value = {
-                    let mut raw = [0u8; 4];
-                    raw[..held.len()].copy_from_slice(data.as_bytes());
-                    u32::from_le_bytes(raw)
-                };
+                let value = widen_u32(data.as_bytes()).unwrap_or(0);
                 if let Err(code) = self.pdo_rules(key, value) {
                     return Reply::Abort(code);
                 }

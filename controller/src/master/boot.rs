@@ -93,7 +93,7 @@ pub struct Expectations {
 }
 
 /// One SDO transfer of the boot, with the step it belongs to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Job {
     /// The step.
     pub step: BootStep,
@@ -339,7 +339,7 @@ impl Boot {
             self.state = State::Transfers { current: index };
             match task {
                 Task::Check(job) => {
-                    sdo.submit(t, index as u32, job.transfer, frames);
+                    sdo.submit(t, index as u32, job.transfer.clone(), frames);
                     return Progress::Pending;
                 }
                 Task::Configure(configure) => match configure.start(t, sdo, frames) {

@@ -285,21 +285,27 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
         let message = s.rx.classify(&s.cat, frame);
         let event = s.table.observe(t, &message);
         let out = &mut self.out;
+        // An SDO response goes to the client whole: a segment's data is not in the message.
+        let done = match message {
+            Message::SdoResponse { node, .. } => {
+                s.sdo.on_response(t, node, frame.data(), &mut out.frames)
+            }
+            _ => None,
+        };
         match &mut self.stage {
             Stage::Boot(boot) => {
-                let progress = match message {
-                    Message::SdoResponse { node, response } => {
-                        match s.sdo.on_response(t, node, &response, &mut out.frames) {
-                            Some(done) => boot.on_done(t, done, &mut s.sdo, &mut out.frames),
-                            None => Progress::Pending,
-                        }
-                    }
+                let progress = match (&message, done) {
+                    (_, Some(done)) => boot.on_done(t, done, &mut s.sdo, &mut out.frames),
+                    (Message::SdoResponse { .. }, None) => Progress::Pending,
                     _ => boot.on_event(t, event, &s.table, &mut s.sdo, &mut out.frames),
                 };
                 self.advance(t, progress);
                 self.timers(t, false);
             }
             Stage::Run(run) => {
+                if let Some(done) = done {
+                    run.on_done(t, &done, s, out);
+                }
                 let compute_now = run.on_frame(t, &message, event, s, out);
                 self.timers(t, compute_now);
             }

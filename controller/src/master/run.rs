@@ -232,7 +232,7 @@ impl Run {
                 node: node.get(),
                 code,
             }),
-            None => self.on_message(t, message, shared, out),
+            None => self.on_message(message, shared),
         };
         if let Some(cause) = cause {
             self.stop_for(cause, "safe stop", out);
@@ -269,13 +269,11 @@ impl Run {
         compute_now
     }
 
-    /// A message that is no node event: a measurement, or an SDO answer.
+    /// A message that is no node event: a measurement.
     fn on_message<F: embedded_can::Frame + Clone>(
         &mut self,
-        t: Duration,
         message: &Message,
-        shared: &mut Shared<F>,
-        out: &mut Out<F>,
+        shared: &Shared<F>,
     ) -> Option<StopCause> {
         let scaling = &shared.cat.scaling;
         let m = match *message {
@@ -302,12 +300,6 @@ impl Run {
                 statusword,
                 velocity_si: f64::from(velocity_actual) * scaling.drive_velocity_per_unit,
             },
-            Message::SdoResponse { node, response } => {
-                let done = shared
-                    .sdo
-                    .on_response(t, node, &response, &mut out.frames)?;
-                return self.reconfigured(t, &done, shared, out);
-            }
             _ => return None,
         };
         self.s.control.measure(m)
@@ -326,6 +318,20 @@ impl Run {
             .drive_configuration
             .start(t, &mut shared.sdo, &mut out.frames);
         self.configured(t, ended, out)
+    }
+
+    /// A transfer finished at `t`: the drive's configuration goes on, or the run stops when it
+    /// failed.
+    pub(super) fn on_done<F: embedded_can::Frame + Clone>(
+        &mut self,
+        t: Duration,
+        done: &Done,
+        shared: &mut Shared<F>,
+        out: &mut Out<F>,
+    ) {
+        if let Some(cause) = self.reconfigured(t, done, shared, out) {
+            self.stop_for(cause, "safe stop", out);
+        }
     }
 
     /// A transfer finished while the drive is being configured again.
@@ -392,9 +398,7 @@ impl Run {
         let mut done = Vec::new();
         shared.sdo.poll(t, &mut out.frames, &mut done);
         for d in done {
-            if let Some(cause) = self.reconfigured(t, &d, shared, out) {
-                self.stop_for(cause, "safe stop", out);
-            }
+            self.on_done(t, &d, shared, out);
         }
         // The compute deadline passed without both encoders: compute with what there is.
         if !compute_now && self.compute_deadline.is_some_and(|d| t >= d) {

@@ -5,24 +5,25 @@
 //! request or response on a noisy bus is not a dead node) and turns aborts and unexpected
 //! answers into an [`SdoError`] naming the object. It never reads a clock (times are arguments)
 //! and never touches a bus: the caller sends the frames it returns and feeds it the responses.
-//! How one transfer talks to its server lives in [`Exchange`] alone (expedited today), so that
-//! other transfer types change that type and nothing else.
+//! How one transfer talks to its server lives in [`Exchange`] alone: the wire's
+//! [`ClientTransfer`], expedited for a value of 1..=4 bytes and segmented otherwise.
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use protocol::NodeId;
 use protocol::od::ObjectAddr;
-use protocol::sdo::{AbortCode, SdoData, SdoRequest, SdoResponse};
+use protocol::sdo::client::{ClientTransfer, Step, TransferError};
+use protocol::sdo::{AbortCode, LEN, ServerCommand};
+use protocol::{CobId, NodeId};
 
 /// How many times an SDO transfer is tried before its node counts as not answering.
 pub const SDO_ATTEMPTS: u32 = 3;
 
 /// What a transfer does with its object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TransferKind {
-    /// Write the value.
-    Write(SdoData),
+    /// Write the value (any length).
+    Write(Vec<u8>),
     /// Read the value.
     Read,
     /// Read the value and require it to be `expected` (as u32); `what` names the value in the
@@ -31,7 +32,7 @@ pub enum TransferKind {
 }
 
 /// One SDO transfer: an object of a node, and what to do with it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Transfer {
     /// The server.
     pub node: NodeId,
@@ -43,7 +44,7 @@ pub struct Transfer {
 
 impl Transfer {
     /// Write `data` to `addr` of `node`.
-    pub fn write(node: NodeId, addr: ObjectAddr, data: SdoData) -> Transfer {
+    pub fn write(node: NodeId, addr: ObjectAddr, data: Vec<u8>) -> Transfer {
         Transfer {
             node,
             addr,
@@ -73,6 +74,18 @@ impl Transfer {
         match self.kind {
             TransferKind::Write(_) => "download",
             TransferKind::Read | TransferKind::Verify { .. } => "upload",
+        }
+    }
+
+    /// The wire's state machine for this transfer, not started.
+    fn client(&self) -> ClientTransfer {
+        match &self.kind {
+            TransferKind::Write(data) => {
+                ClientTransfer::download(self.node, self.addr, data.clone())
+            }
+            TransferKind::Read | TransferKind::Verify { .. } => {
+                ClientTransfer::upload(self.node, self.addr)
+            }
         }
     }
 }
@@ -121,50 +134,92 @@ pub enum SdoError {
 }
 
 /// The result of a finished transfer: the value read (`None` for a write).
-pub type Outcome = Result<Option<SdoData>, SdoError>;
+pub type Outcome = Result<Option<Vec<u8>>, SdoError>;
 
-/// One transfer's conversation with its server: the request, and how an answer ends it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// One transfer's conversation with its server: the wire's [`ClientTransfer`], and what its
+/// end means for the transfer (a verified value, an error naming the object).
+#[derive(Debug, Clone)]
 pub struct Exchange {
     transfer: Transfer,
+    client: ClientTransfer,
 }
 
 impl Exchange {
-    /// The conversation of `transfer`.
-    pub fn new(transfer: Transfer) -> Exchange {
-        Exchange { transfer }
+    /// Start the conversation of `transfer`: its initiate request goes into `frames`.
+    pub fn start<F: embedded_can::Frame>(transfer: Transfer, frames: &mut Vec<F>) -> Exchange {
+        let mut client = transfer.client();
+        frames.push(request(transfer.node, client.start()));
+        Exchange { transfer, client }
     }
 
-    /// The request that starts (or restarts) the transfer.
-    pub fn request(&self) -> SdoRequest {
-        let addr = self.transfer.addr;
-        match self.transfer.kind {
-            TransferKind::Write(data) => SdoRequest::Download { addr, data },
-            TransferKind::Read | TransferKind::Verify { .. } => SdoRequest::Upload { addr },
+    /// The transfer.
+    pub fn transfer(&self) -> &Transfer {
+        &self.transfer
+    }
+
+    /// Try again after a lost frame: the initiate request again, or, past it (a repeated
+    /// segment would break the toggle), the transfer again from its initiate, which ends the
+    /// server's transfer in progress.
+    pub fn retry<F: embedded_can::Frame>(&mut self, frames: &mut Vec<F>) {
+        let payload = match self.client.retry() {
+            Some(payload) => payload,
+            None => {
+                self.client = self.transfer.client();
+                self.client.start()
+            }
+        };
+        frames.push(request(self.transfer.node, payload));
+    }
+
+    /// Give up for want of an answer: the error, and into `frames` the abort of a segmented
+    /// transfer under way (the server holds it until its own timeout otherwise).
+    pub fn give_up<F: embedded_can::Frame>(
+        &mut self,
+        timeout: Duration,
+        frames: &mut Vec<F>,
+    ) -> SdoError {
+        if self.client.retry().is_none() {
+            if let Some(abort) = self.client.abort(AbortCode::TIMEOUT) {
+                frames.push(request(self.transfer.node, abort));
+            }
+        }
+        SdoError::Timeout {
+            action: self.transfer.action(),
+            addr: self.transfer.addr,
+            timeout_ms: timeout.as_millis().min(u128::from(u32::MAX)) as u32,
+            attempts: SDO_ATTEMPTS,
         }
     }
 
-    /// The outcome `response` gives the transfer; `None` when it answers something else.
-    pub fn on_response(&self, response: &SdoResponse) -> Option<Outcome> {
+    /// Take the server's response `payload`: the next request (or the abort the client owes)
+    /// goes into `frames`. A response about another object (a late answer to an earlier
+    /// transfer) is not this one's: ignored, nothing sent.
+    pub fn on_response<F: embedded_can::Frame>(
+        &mut self,
+        payload: &[u8],
+        frames: &mut Vec<F>,
+    ) -> Answered {
         let t = &self.transfer;
-        if response.addr() != t.addr {
-            return None;
+        if let Ok(Some(addr)) = ServerCommand::from_bytes(payload).map(|c| c.addr()) {
+            if addr != t.addr {
+                return Answered::NotThis;
+            }
         }
         let action = t.action();
-        let data = match response.answer_to(&self.request()) {
-            Err(protocol::sdo::ClientError::Aborted(code)) => {
-                return Some(Err(abort(action, t.addr, code)));
+        let value = match self.client.on_response(payload) {
+            Step::Send(next) => {
+                frames.push(request(t.node, next));
+                return Answered::Continues;
             }
-            Err(e) => {
-                return Some(Err(SdoError::Answer {
-                    action,
-                    addr: t.addr,
-                    reason: e.to_string(),
-                }));
+            Step::Done(value) => value,
+            Step::Failed { error, abort } => {
+                if let Some(abort) = abort {
+                    frames.push(request(t.node, abort));
+                }
+                return Answered::Ended(Err(failure(action, t.addr, error)));
             }
-            Ok(data) => data,
         };
-        Some(match (t.kind, data) {
+        Answered::Ended(match (&t.kind, value) {
             (TransferKind::Write(_), _) => Ok(None),
             (_, None) => Err(SdoError::Answer {
                 action,
@@ -172,7 +227,7 @@ impl Exchange {
                 reason: "the server answered without data".into(),
             }),
             (TransferKind::Read, Some(data)) => Ok(Some(data)),
-            (TransferKind::Verify { expected, what }, Some(data)) => match data.to_u32() {
+            (&TransferKind::Verify { expected, what }, Some(data)) => match exact_u32(&data) {
                 Ok(got) if got == expected => Ok(Some(data)),
                 Ok(got) => Err(SdoError::Mismatch {
                     what,
@@ -189,12 +244,49 @@ impl Exchange {
     }
 }
 
-fn abort(action: &'static str, addr: ObjectAddr, code: AbortCode) -> SdoError {
-    SdoError::Abort {
-        action,
-        addr,
-        code: code.0,
-        description: code.description().unwrap_or("unknown abort code"),
+/// What a response did to a transfer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Answered {
+    /// It answers another transfer.
+    NotThis,
+    /// It answered a segment; the next request went out.
+    Continues,
+    /// The transfer ended.
+    Ended(Outcome),
+}
+
+/// The request frame carrying `payload` to `server`.
+fn request<F: embedded_can::Frame>(server: NodeId, payload: [u8; LEN]) -> F {
+    protocol::frame::classic(CobId::sdo_rx(server), &payload)
+}
+
+/// A value of exactly four bytes as a u32; the abort a server would give another length.
+fn exact_u32(data: &[u8]) -> Result<u32, AbortCode> {
+    match <[u8; 4]>::try_from(data) {
+        Ok(raw) => Ok(u32::from_le_bytes(raw)),
+        Err(_) if data.len() > 4 => Err(AbortCode::LENGTH_TOO_HIGH),
+        Err(_) => Err(AbortCode::LENGTH_TOO_LOW),
+    }
+}
+
+/// The error of a transfer the wire's state machine ended: the server's abort, or how the
+/// server broke the protocol with the abort the client sent for it.
+fn failure(action: &'static str, addr: ObjectAddr, error: TransferError) -> SdoError {
+    match error {
+        TransferError::Aborted(code) => SdoError::Abort {
+            action,
+            addr,
+            code: code.0,
+            description: code.description().unwrap_or("unknown abort code"),
+        },
+        other => SdoError::Answer {
+            action,
+            addr,
+            reason: match other.abort_code() {
+                Some(code) => format!("{other} (the client aborted with 0x{:08X})", code.0),
+                None => other.to_string(),
+            },
+        },
     }
 }
 
@@ -224,10 +316,10 @@ struct Server {
     queued: VecDeque<(u32, Transfer)>,
 }
 
-/// Expedited SDO transfers to any number of servers, one outstanding per server.
+/// SDO transfers of any length to any number of servers, one outstanding per server.
 #[derive(Debug, Clone)]
 pub struct SdoClient {
-    /// How long one attempt waits for its answer.
+    /// How long one attempt waits for its answer (each segment's answer, too).
     pub timeout: Duration,
     servers: Vec<Server>,
 }
@@ -266,19 +358,28 @@ impl SdoClient {
         server.start_next(t, timeout, frames);
     }
 
-    /// Feed a response of `node` received at `t`: the transfer it finishes, if any (the
-    /// server's next request goes into `frames`). Responses nobody waits for are ignored.
+    /// Feed the response `payload` of `node` received at `t`: the transfer it finishes, if
+    /// any. The next segment request, an abort the client owes, or the server's next transfer
+    /// go into `frames`. Responses nobody waits for are ignored.
     pub fn on_response<F: embedded_can::Frame>(
         &mut self,
         t: Duration,
         node: NodeId,
-        response: &SdoResponse,
+        payload: &[u8],
         frames: &mut Vec<F>,
     ) -> Option<Done> {
         let timeout = self.timeout;
         let server = self.servers.iter_mut().find(|s| s.node == node)?;
-        let current = server.outstanding.as_ref()?;
-        let outcome = current.exchange.on_response(response)?;
+        let current = server.outstanding.as_mut()?;
+        let outcome = match current.exchange.on_response(payload, frames) {
+            Answered::NotThis => return None,
+            Answered::Continues => {
+                // The next segment has its own time to be answered.
+                current.deadline = t + timeout;
+                return None;
+            }
+            Answered::Ended(outcome) => outcome,
+        };
         let current = server.outstanding.take()?;
         server.start_next(t, timeout, frames);
         self.servers.retain(Server::is_busy);
@@ -308,21 +409,18 @@ impl SdoClient {
             if current.attempt < SDO_ATTEMPTS {
                 current.attempt += 1;
                 current.deadline = t + timeout;
-                frames.push(current.exchange.request().to_frame(server.node));
+                current.exchange.retry(frames);
                 continue;
             }
-            let transfer = current.exchange.transfer;
+            let error = current.exchange.give_up(timeout, frames);
+            let Some(current) = server.outstanding.take() else {
+                continue;
+            };
             done.push(Done {
                 tag: current.tag,
-                transfer,
-                outcome: Err(SdoError::Timeout {
-                    action: transfer.action(),
-                    addr: transfer.addr,
-                    timeout_ms: timeout.as_millis().min(u128::from(u32::MAX)) as u32,
-                    attempts: SDO_ATTEMPTS,
-                }),
+                transfer: current.exchange.transfer,
+                outcome: Err(error),
             });
-            server.outstanding = None;
             server.start_next(t, timeout, frames);
         }
         self.servers.retain(Server::is_busy);
@@ -361,11 +459,9 @@ impl Server {
         let Some((tag, transfer)) = self.queued.pop_front() else {
             return;
         };
-        let exchange = Exchange::new(transfer);
-        frames.push(exchange.request().to_frame(self.node));
         self.outstanding = Some(Outstanding {
             tag,
-            exchange,
+            exchange: Exchange::start(transfer, frames),
             attempt: 1,
             deadline: t + timeout,
         });

@@ -11,8 +11,12 @@ use protocol::emcy::{EmcyRepr, ErrorCode};
 use protocol::heartbeat::{HeartbeatRepr, NmtState};
 use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::od::{self, ObjectAddr};
-use protocol::sdo::{AbortCode, SdoData, SdoRequest, SdoResponse};
+use protocol::sdo::{
+    AbortCode, ClientCommand, SdoData, SdoRequest, SdoResponse, SegmentData, ServerCommand,
+};
 
+use super::boot::{Boot, BootStep, Expectations, Job, Task};
+use super::sdo::{SDO_ATTEMPTS, Transfer};
 use super::{Action, Master, MasterError, Report, RunOptions};
 use crate::control::supervisor::StopCause;
 use crate::telemetry::{Phase, Row};
@@ -35,6 +39,8 @@ struct Bench {
     master: Master<Frame>,
     t: Duration,
     sent: Vec<(Duration, Message)>,
+    /// The frames sent, as sent (a segment's data is not in its message).
+    frames: Vec<(Duration, Frame)>,
     rows: Vec<Row>,
     end: Option<Result<Report, MasterError>>,
     end_at: Option<Duration>,
@@ -54,6 +60,7 @@ impl Bench {
             master,
             t: Duration::ZERO,
             sent: Vec::new(),
+            frames: Vec::new(),
             rows: Vec::new(),
             end: None,
             end_at: None,
@@ -67,6 +74,7 @@ impl Bench {
                 Action::Send(f) => {
                     let m = self.config.catalogue.classify(&f);
                     self.sent.push((self.t, m));
+                    self.frames.push((self.t, f));
                 }
                 Action::Record(row) => self.rows.push(row),
                 Action::Log(..) => {}
@@ -901,5 +909,350 @@ fn the_dry_run_never_enables_the_drive() {
             .all(|(_, cw, target)| *cw != Controlword::enable_operation() && *target == 0),
         "{:?}",
         b.commands()
+    );
+}
+
+/// How the scripted peer of a segmented transfer breaks the protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fault {
+    None,
+    /// Answer segment `k` (0-based, counted from each initiate) with the wrong toggle bit.
+    FlipToggle(usize),
+    /// Send segment `k`, not the last, with 6 bytes.
+    ShortSegment(usize),
+    /// Never answer segment `k`.
+    Silent(usize),
+}
+
+/// One object of any length, served segmented by a scripted peer.
+struct Peer {
+    node: u8,
+    addr: ObjectAddr,
+    value: Vec<u8>,
+    fault: Fault,
+    /// Bytes of the upload sent so far, segments of this transfer answered so far.
+    sent: usize,
+    segment: usize,
+    received: Vec<u8>,
+}
+
+impl Peer {
+    fn new(node: u8, addr: ObjectAddr, value: &[u8], fault: Fault) -> Peer {
+        Peer {
+            node,
+            addr,
+            value: value.to_vec(),
+            fault,
+            sent: 0,
+            segment: 0,
+            received: Vec::new(),
+        }
+    }
+
+    /// The answer to the request `payload`; `None` when it stays silent.
+    fn answer(&mut self, payload: &[u8]) -> Option<ServerCommand> {
+        let k = self.segment;
+        Some(match ClientCommand::from_bytes(payload).unwrap() {
+            ClientCommand::InitiateUpload { addr } => {
+                assert_eq!(addr, self.addr);
+                (self.sent, self.segment) = (0, 0);
+                ServerCommand::InitiateUpload {
+                    addr,
+                    size: Some(self.value.len() as u32),
+                }
+            }
+            ClientCommand::InitiateDownload { addr, size } => {
+                assert_eq!(addr, self.addr);
+                assert_eq!(size, Some(self.value.len() as u32));
+                self.segment = 0;
+                self.received.clear();
+                ServerCommand::InitiateDownload { addr }
+            }
+            _ if self.fault == Fault::Silent(k) => return None,
+            ClientCommand::UploadSegment { toggle } => {
+                self.segment += 1;
+                let mut end = (self.sent + 7).min(self.value.len());
+                let last = end == self.value.len();
+                if self.fault == Fault::ShortSegment(k) && !last {
+                    end -= 1;
+                }
+                let data = SegmentData::from_slice(&self.value[self.sent..end]).unwrap();
+                self.sent = end;
+                ServerCommand::UploadSegment {
+                    toggle: toggle ^ (self.fault == Fault::FlipToggle(k)),
+                    data,
+                    last,
+                }
+            }
+            ClientCommand::DownloadSegment { toggle, data, .. } => {
+                self.segment += 1;
+                self.received.extend_from_slice(data.as_bytes());
+                ServerCommand::DownloadSegment {
+                    toggle: toggle ^ (self.fault == Fault::FlipToggle(k)),
+                }
+            }
+            other => panic!("unexpected request {other:?}"),
+        })
+    }
+}
+
+impl Bench {
+    /// The boot's own steps, then `jobs`.
+    fn with_jobs(mut self, jobs: Vec<Job>) -> Bench {
+        let plan = crate::plan::plan(&self.config).unwrap();
+        let mut tasks = super::boot::tasks(
+            &self.config,
+            &plan,
+            &Expectations::of(&self.config.devices),
+            &RunOptions::default().devices,
+        );
+        tasks.extend(jobs.into_iter().map(Task::Check));
+        let timing = &self.config.timing;
+        self.master.stage = super::Stage::Boot(Boot::new(
+            tasks,
+            timing.boot_timeout_ms,
+            ms(2 * u64::from(timing.heartbeat_period_ms)),
+        ));
+        self
+    }
+
+    /// The last SDO request's server and payload, as sent.
+    fn last_payload(&self) -> (u8, Vec<u8>) {
+        self.frames
+            .iter()
+            .rev()
+            .find_map(|(_, f)| {
+                let raw = embedded_can::Frame::id(f);
+                let embedded_can::Id::Standard(id) = raw else {
+                    return None;
+                };
+                let id = id.as_raw();
+                (0x601..=0x67F)
+                    .contains(&id)
+                    .then(|| ((id - 0x600) as u8, embedded_can::Frame::data(f).to_vec()))
+            })
+            .expect("an SDO request")
+    }
+
+    /// Boot every node, answering the boot's own requests at once, up to the first request
+    /// to `peer`'s object.
+    fn boot_to(&mut self, peer: &Peer) {
+        for n in [DRIVE, CART, PENDULUM] {
+            self.boot_up(n);
+        }
+        while self.last_request().1.addr() != peer.addr {
+            assert!(self.end.is_none(), "boot failed: {:?}", self.end);
+            self.answer(0);
+        }
+    }
+
+    /// Let `peer` answer the requests for its object until it stays silent, the transfer
+    /// ends or the boot moves on.
+    fn serve(&mut self, peer: &mut Peer) {
+        for _ in 0..100 {
+            let (node, payload) = self.last_payload();
+            let command = ClientCommand::from_bytes(&payload).unwrap();
+            let other = command.addr().is_some_and(|a| a != peer.addr);
+            if self.end.is_some() || node != peer.node || other {
+                return;
+            }
+            if matches!(command, ClientCommand::Abort { .. }) {
+                return;
+            }
+            let Some(response) = peer.answer(&payload) else {
+                return;
+            };
+            let before = self.frames.len();
+            self.rx(response.to_frame(id(peer.node)));
+            let requested = self.frames[before..]
+                .iter()
+                .any(|(_, f)| ClientCommand::from_frame(f).is_ok());
+            if !requested {
+                return;
+            }
+        }
+        panic!("the transfer does not end");
+    }
+}
+
+const NAME: ObjectAddr = ObjectAddr::new(0x1008, 0);
+const LONG_NAME: &[u8] = b"cart encoder, emulated";
+
+fn name_read() -> Job {
+    Job {
+        step: BootStep::CheckIdentity,
+        transfer: Transfer::read(id(CART), NAME),
+    }
+}
+
+/// The commands of the SDO requests sent to `node` from `from` on.
+fn commands(b: &Bench, node: u8, from: usize) -> Vec<ClientCommand> {
+    b.frames[from..]
+        .iter()
+        .filter_map(|(_, f)| ClientCommand::from_frame(f).ok())
+        .filter(|(n, _)| n.get() == node)
+        .map(|(_, c)| c)
+        .collect()
+}
+
+#[test]
+fn a_segmented_upload_and_download_run_through_the_boot() {
+    let device = ObjectAddr::new(0x2000, 0);
+    let written = b"a value of eleven bytes".to_vec();
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![
+        name_read(),
+        Job {
+            step: BootStep::Configure,
+            transfer: Transfer::write(id(CART), device, written.clone()),
+        },
+    ]);
+    let mut name = Peer::new(CART, NAME, LONG_NAME, Fault::None);
+    b.boot_to(&name);
+    let from = b.frames.len() - 1;
+    b.serve(&mut name);
+    let segments = LONG_NAME.len().div_ceil(7);
+    let upload = commands(&b, CART, from);
+    assert_eq!(upload.len(), 1 + segments + 1, "{upload:?}");
+    assert_eq!(upload[0], ClientCommand::InitiateUpload { addr: NAME });
+    for (k, c) in upload[1..=segments].iter().enumerate() {
+        assert_eq!(*c, ClientCommand::UploadSegment { toggle: k % 2 == 1 });
+    }
+    // The name read, the boot went on to the next job: the download, segmented.
+    let ClientCommand::InitiateDownload { addr, size } = upload[segments + 1] else {
+        panic!("not a segmented download: {:?}", upload[segments + 1]);
+    };
+    assert_eq!((addr, size), (device, Some(written.len() as u32)));
+    let mut store = Peer::new(CART, device, &written, Fault::None);
+    b.serve(&mut store);
+    assert_eq!(store.received, written);
+    assert_eq!(store.segment, written.len().div_ceil(7));
+    assert!(b.end.is_none(), "{:?}", b.end);
+    assert!(
+        b.master.is_running(),
+        "every node started after the last job"
+    );
+}
+
+#[test]
+fn an_expedited_value_still_goes_in_one_frame() {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![Job {
+        step: BootStep::Configure,
+        transfer: Transfer::write(id(CART), NAME, vec![1, 2, 3, 4]),
+    }]);
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    while b.last_request().1.addr() != NAME {
+        b.answer(0);
+    }
+    assert_eq!(
+        b.last_payload(),
+        (CART, vec![0x23, 0x08, 0x10, 0, 1, 2, 3, 4])
+    );
+    b.answer(0);
+    assert!(b.master.is_running());
+}
+
+/// Run the name read against a peer with `fault`: the boot's error and the commands sent.
+fn broken_name_read(fault: Fault) -> (String, Vec<ClientCommand>) {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![name_read()]);
+    let mut peer = Peer::new(CART, NAME, LONG_NAME, fault);
+    b.boot_to(&peer);
+    let from = b.frames.len() - 1;
+    b.serve(&mut peer);
+    for _ in 0..SDO_ATTEMPTS {
+        b.after(ms(200));
+        b.serve(&mut peer);
+    }
+    assert!(b.nmt().iter().all(|(_, c, _)| *c != NmtCommand::Start));
+    (b.error(), commands(&b, CART, from))
+}
+
+#[test]
+fn a_peer_that_breaks_the_toggle_fails_the_boot_with_an_abort() {
+    let (error, sent) = broken_name_read(Fault::FlipToggle(1));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: segment toggle bit 0: expected 1 \
+         (the client aborted with 0x05030000)"
+    );
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::TOGGLE_BIT
+        })
+    );
+    assert_eq!(
+        sent.len(),
+        1 + 2 + 1,
+        "initiate, two segments, abort: {sent:?}"
+    );
+}
+
+#[test]
+fn a_short_segment_fails_the_boot_with_an_abort() {
+    let (error, sent) = broken_name_read(Fault::ShortSegment(0));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: segment of 6 bytes before the last: \
+         expected 7 (the client aborted with 0x06070010)"
+    );
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::LENGTH_MISMATCH
+        })
+    );
+}
+
+#[test]
+fn a_peer_silent_mid_transfer_is_tried_again_from_the_initiate_then_aborted() {
+    let (error, sent) = broken_name_read(Fault::Silent(2));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: no answer within 200 ms (3 tries)"
+    );
+    let initiates = sent
+        .iter()
+        .filter(|c| **c == ClientCommand::InitiateUpload { addr: NAME })
+        .count();
+    assert_eq!(initiates, SDO_ATTEMPTS as usize, "{sent:?}");
+    // Each try: initiate, segments 0, 1 and the unanswered 2; then the abort.
+    assert_eq!(sent.len(), 3 * 4 + 1, "{sent:?}");
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::TIMEOUT
+        })
+    );
+}
+
+#[test]
+fn each_segment_has_its_own_timeout() {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![name_read()]);
+    let mut peer = Peer::new(CART, NAME, LONG_NAME, Fault::None);
+    b.boot_to(&peer);
+    let from = b.frames.len() - 1;
+    // Every answer comes 150 ms after its request: the whole upload takes longer than one
+    // timeout (200 ms), no single answer does.
+    loop {
+        let (node, payload) = b.last_payload();
+        if node != CART || b.master.is_running() {
+            break;
+        }
+        b.after(ms(150));
+        let response = peer.answer(&payload).unwrap();
+        b.rx(response.to_frame(id(CART)));
+    }
+    assert!(b.end.is_none(), "{:?}", b.end);
+    assert!(b.master.is_running());
+    let sent = commands(&b, CART, from);
+    assert_eq!(
+        sent.len(),
+        1 + LONG_NAME.len().div_ceil(7),
+        "no retries: {sent:?}"
     );
 }
