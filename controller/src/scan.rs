@@ -56,11 +56,7 @@ impl Read {
     /// The value as an unsigned number of up to four bytes.
     pub fn as_u32(&self) -> Option<u32> {
         match self {
-            Read::Value(b) if !b.is_empty() && b.len() <= 4 => {
-                let mut raw = [0u8; 4];
-                raw[..b.len()].copy_from_slice(b);
-                Some(u32::from_le_bytes(raw))
-            }
+            Read::Value(b) => protocol::sdo::widen_u32(b),
             _ => None,
         }
     }

@@ -16,7 +16,8 @@ use protocol::sdo::{
 };
 
 use super::boot::{Boot, BootStep, Expectations, Job, Task};
-use super::sdo::{SDO_ATTEMPTS, Transfer};
+use super::configure::Configure;
+use super::sdo::{SDO_ATTEMPTS, SdoClient, Transfer};
 use super::{Action, Master, MasterError, Report, RunOptions};
 use crate::control::supervisor::StopCause;
 use crate::telemetry::{Phase, Row};
@@ -1255,4 +1256,86 @@ fn each_segment_has_its_own_timeout() {
         1 + LONG_NAME.len().div_ceil(7),
         "no retries: {sent:?}"
     );
+}
+
+/// Run `step` against a device that holds `held` (zero where nothing is held) and keeps what
+/// is written: the commands sent, and the tally.
+fn converse(
+    step: &mut Configure,
+    held: &mut std::collections::BTreeMap<ObjectAddr, Vec<u8>>,
+) -> (Vec<ClientCommand>, crate::commission::Tally) {
+    let mut sdo = SdoClient::new(ms(100));
+    let mut frames: Vec<Frame> = Vec::new();
+    let mut sent = Vec::new();
+    let mut ended = step.start(Duration::ZERO, &mut sdo, &mut frames);
+    while ended.is_none() {
+        assert_eq!(frames.len(), 1, "one request at a time");
+        let (node, command) = ClientCommand::from_frame(&frames.pop().unwrap()).unwrap();
+        sent.push(command);
+        let response = match command {
+            ClientCommand::InitiateUpload { addr } => {
+                let value = held.get(&addr).cloned().unwrap_or(vec![0; 4]);
+                ServerCommand::ExpeditedUpload {
+                    addr,
+                    data: SdoData::from_slice(&value).unwrap(),
+                }
+            }
+            ClientCommand::ExpeditedDownload { addr, data } => {
+                held.insert(addr, data.as_bytes().to_vec());
+                ServerCommand::InitiateDownload { addr }
+            }
+            other => panic!("unexpected request {other:?}"),
+        };
+        let done = sdo
+            .on_response(Duration::ZERO, node, &response.to_bytes(), &mut frames)
+            .unwrap();
+        ended = step.on_done(Duration::ZERO, &done, &mut sdo, &mut frames);
+    }
+    (sent, ended.unwrap().unwrap())
+}
+
+#[test]
+fn a_preview_reads_the_node_and_keeps_the_writes_the_configuration_makes() {
+    let config = rig::Config::default();
+    let plan = crate::plan::plan(&config).unwrap();
+    let [drive, ..] = super::boot::plans(&config, &plan, &RunOptions::default().devices);
+    let mut factory = std::collections::BTreeMap::new();
+    let mut preview = Configure::preview(drive.clone(), 0);
+    let (previewed, tally) = {
+        let mut held = factory.clone();
+        let (sent, tally) = converse(&mut preview, &mut held);
+        assert_eq!(held, factory, "a preview writes nothing");
+        (sent, tally)
+    };
+    assert!(
+        previewed
+            .iter()
+            .all(|c| matches!(c, ClientCommand::InitiateUpload { .. })),
+        "{previewed:?}"
+    );
+    // The configuration itself, against the same device: the same conversation, its writes
+    // sent; the preview's writes are its downloads, the last value of each object.
+    let (configured, configured_tally) = converse(&mut Configure::new(drive, 0), &mut factory);
+    assert_eq!(tally, configured_tally);
+    let mut downloads: Vec<(ObjectAddr, SdoData)> = Vec::new();
+    for c in &configured {
+        if let ClientCommand::ExpeditedDownload { addr, data } = *c {
+            downloads.retain(|(a, _)| *a != addr);
+            downloads.push((addr, data));
+        }
+    }
+    assert!(!downloads.is_empty());
+    assert_eq!(preview.writes(), downloads);
+    // Every read the preview sent, the configuration sent too, in the same order.
+    let reads = |sent: &[ClientCommand]| -> Vec<ObjectAddr> {
+        sent.iter()
+            .filter_map(|c| match c {
+                ClientCommand::InitiateUpload { addr } => Some(*addr),
+                _ => None,
+            })
+            .collect()
+    };
+    let configured_reads = reads(&configured);
+    let mut rest = configured_reads.iter();
+    assert!(reads(&previewed).iter().all(|r| rest.any(|c| c == r)));
 }
