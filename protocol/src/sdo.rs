@@ -587,11 +587,6 @@ impl SdoRequest {
         })
     }
 
-    /// Return the payload length.
-    pub const fn buffer_len(&self) -> usize {
-        LEN
-    }
-
     /// Return the object the request refers to.
     pub const fn addr(&self) -> ObjectAddr {
         match *self {
@@ -604,57 +599,7 @@ impl SdoRequest {
 
     /// Write the request into a packet of [`LEN`] bytes (unused bytes are zero).
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
-        packet.set_addr(self.addr());
-        match *self {
-            SdoRequest::Upload { .. } => {
-                packet.set_command(ccs::INITIATE_UPLOAD << 5);
-                packet.set_data([0; 4]);
-            }
-            SdoRequest::Download { data, .. } => {
-                packet.set_command(expedited_command(ccs::INITIATE_DOWNLOAD, &data));
-                packet.set_data(data.raw());
-            }
-            SdoRequest::Abort { code, .. } => {
-                packet.set_command(ccs::ABORT << 5);
-                packet.set_data(code.0.to_le_bytes());
-            }
-            SdoRequest::Unsupported { ccs, .. } => {
-                packet.set_command((ccs & 0x07) << 5);
-                packet.set_data([0; 4]);
-            }
-        }
-    }
-
-    /// Return the payload.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut buf = [0; LEN];
-        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
-        buf
-    }
-
-    /// Parse a payload.
-    ///
-    /// # Errors
-    /// As [`Packet::new_checked`] and [`SdoRequest::parse`].
-    pub fn from_bytes(data: &[u8]) -> Result<SdoRequest, Error> {
-        SdoRequest::parse(&Packet::new_checked(data)?)
-    }
-
-    /// Decode a request frame (COB-ID 0x601..=0x67F) into the server node and the request.
-    ///
-    /// # Errors
-    /// [`Error::UnexpectedCobId`] and the errors of [`SdoRequest::from_bytes`].
-    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, SdoRequest), Error> {
-        let (cob, data) = frame::cob_and_data(frame)?;
-        match cob.function() {
-            (FunctionCode::SdoRx, Some(node)) => Ok((node, SdoRequest::from_bytes(data)?)),
-            _ => Err(Error::UnexpectedCobId(cob.raw())),
-        }
-    }
-
-    /// Build the request frame to `server`.
-    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
-        frame::classic(CobId::sdo_rx(server), &self.to_bytes())
+        ClientCommand::from(*self).emit(packet);
     }
 
     /// The answer to an [`SdoRequest::Unsupported`] request: abort with
@@ -720,11 +665,6 @@ impl SdoResponse {
         })
     }
 
-    /// Return the payload length.
-    pub const fn buffer_len(&self) -> usize {
-        LEN
-    }
-
     /// Return the object the response refers to.
     pub const fn addr(&self) -> ObjectAddr {
         match *self {
@@ -737,57 +677,7 @@ impl SdoResponse {
 
     /// Write the response into a packet of [`LEN`] bytes (unused bytes are zero).
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
-        packet.set_addr(self.addr());
-        match *self {
-            SdoResponse::Upload { data, .. } => {
-                packet.set_command(expedited_command(scs::INITIATE_UPLOAD, &data));
-                packet.set_data(data.raw());
-            }
-            SdoResponse::DownloadAck { .. } => {
-                packet.set_command(scs::INITIATE_DOWNLOAD << 5);
-                packet.set_data([0; 4]);
-            }
-            SdoResponse::Abort { code, .. } => {
-                packet.set_command(scs::ABORT << 5);
-                packet.set_data(code.0.to_le_bytes());
-            }
-            SdoResponse::Unsupported { scs, .. } => {
-                packet.set_command((scs & 0x07) << 5);
-                packet.set_data([0; 4]);
-            }
-        }
-    }
-
-    /// Return the payload.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut buf = [0; LEN];
-        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
-        buf
-    }
-
-    /// Parse a payload.
-    ///
-    /// # Errors
-    /// As [`Packet::new_checked`] and [`SdoResponse::parse`].
-    pub fn from_bytes(data: &[u8]) -> Result<SdoResponse, Error> {
-        SdoResponse::parse(&Packet::new_checked(data)?)
-    }
-
-    /// Decode a response frame (COB-ID 0x581..=0x5FF) into the server node and the response.
-    ///
-    /// # Errors
-    /// [`Error::UnexpectedCobId`] and the errors of [`SdoResponse::from_bytes`].
-    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, SdoResponse), Error> {
-        let (cob, data) = frame::cob_and_data(frame)?;
-        match cob.function() {
-            (FunctionCode::SdoTx, Some(node)) => Ok((node, SdoResponse::from_bytes(data)?)),
-            _ => Err(Error::UnexpectedCobId(cob.raw())),
-        }
-    }
-
-    /// Build the response frame of `server`.
-    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
-        frame::classic(CobId::sdo_tx(server), &self.to_bytes())
+        ServerCommand::from(*self).emit(packet);
     }
 
     /// Interpret this response as the answer to `request`, as a client does.
@@ -949,6 +839,212 @@ fn reserved_clear<T: AsRef<[u8]>>(packet: &Packet<T>, mask: u8) -> Result<(), Er
     }
 }
 
+/// The shapes a command takes in either direction: CiA 301 mirrors the two, so that what a
+/// client sends to download, a server sends to upload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shape {
+    /// An initiate carrying the whole value (`e` = 1).
+    Expedited {
+        addr: ObjectAddr,
+        data: SdoData,
+    },
+    /// An initiate announcing segments (`e` = 0), with the size if indicated.
+    Segmented {
+        addr: ObjectAddr,
+        size: Option<u32>,
+    },
+    /// An initiate naming only the object: the upload request, the download response.
+    Named {
+        addr: ObjectAddr,
+    },
+    /// A segment of data.
+    Segment {
+        toggle: bool,
+        data: SegmentData,
+        last: bool,
+    },
+    /// A segment carrying only its toggle bit: the upload segment request, the download
+    /// segment response.
+    Toggle {
+        toggle: bool,
+    },
+    Abort {
+        addr: ObjectAddr,
+        code: AbortCode,
+    },
+    Unsupported {
+        spec: u8,
+        addr: ObjectAddr,
+    },
+}
+
+/// The specifier of each [`Shape`] in one direction.
+struct Specifiers {
+    expedited_or_segmented: u8,
+    named: u8,
+    segment: u8,
+    toggle: u8,
+}
+
+/// A client's: it downloads with a value, uploads by naming the object.
+const CLIENT: Specifiers = Specifiers {
+    expedited_or_segmented: ccs::INITIATE_DOWNLOAD,
+    named: ccs::INITIATE_UPLOAD,
+    segment: ccs::DOWNLOAD_SEGMENT,
+    toggle: ccs::UPLOAD_SEGMENT,
+};
+
+/// A server's: it answers an upload with the value, a download by naming the object.
+const SERVER: Specifiers = Specifiers {
+    expedited_or_segmented: scs::INITIATE_UPLOAD,
+    named: scs::INITIATE_DOWNLOAD,
+    segment: scs::UPLOAD_SEGMENT,
+    toggle: scs::DOWNLOAD_SEGMENT,
+};
+
+impl Shape {
+    /// Return the object the command names (segments name none).
+    const fn addr(&self) -> Option<ObjectAddr> {
+        match *self {
+            Shape::Expedited { addr, .. }
+            | Shape::Segmented { addr, .. }
+            | Shape::Named { addr }
+            | Shape::Abort { addr, .. }
+            | Shape::Unsupported { addr, .. } => Some(addr),
+            Shape::Segment { .. } | Shape::Toggle { .. } => None,
+        }
+    }
+
+    /// Parse a checked packet of the direction `spec`.
+    fn parse<T: AsRef<[u8]> + ?Sized>(
+        packet: &Packet<&T>,
+        spec: &Specifiers,
+    ) -> Result<Shape, Error> {
+        let addr = packet.addr();
+        Ok(match packet.specifier() {
+            s if s == spec.expedited_or_segmented => {
+                reserved_clear(packet, 0x10)?;
+                if packet.expedited() {
+                    Shape::Expedited {
+                        addr,
+                        data: expedited_data(packet),
+                    }
+                } else {
+                    Shape::Segmented {
+                        addr,
+                        size: indicated_size(packet),
+                    }
+                }
+            }
+            s if s == spec.named => {
+                reserved_clear(packet, 0x1F)?;
+                Shape::Named { addr }
+            }
+            s if s == spec.segment => Shape::Segment {
+                toggle: packet.toggle(),
+                data: SegmentData::of_packet(packet),
+                last: packet.last(),
+            },
+            s if s == spec.toggle => {
+                reserved_clear(packet, 0x0F)?;
+                Shape::Toggle {
+                    toggle: packet.toggle(),
+                }
+            }
+            ccs::ABORT => {
+                reserved_clear(packet, 0x1F)?;
+                Shape::Abort {
+                    addr,
+                    code: AbortCode(u32::from_le_bytes(packet.data())),
+                }
+            }
+            s => Shape::Unsupported { spec: s, addr },
+        })
+    }
+
+    /// Write the command into a packet of [`LEN`] bytes (unused bytes are zero).
+    fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(self, packet: &mut Packet<T>, spec: &Specifiers) {
+        let (command, addr, data) = match self {
+            Shape::Expedited { addr, data } => (
+                expedited_command(spec.expedited_or_segmented, &data),
+                addr,
+                data.raw(),
+            ),
+            Shape::Segmented { addr, size } => (
+                (spec.expedited_or_segmented << 5) | u8::from(size.is_some()),
+                addr,
+                size.unwrap_or(0).to_le_bytes(),
+            ),
+            Shape::Named { addr } => (spec.named << 5, addr, [0; 4]),
+            Shape::Abort { addr, code } => (ccs::ABORT << 5, addr, code.0.to_le_bytes()),
+            Shape::Unsupported { spec, addr } => ((spec & 0x07) << 5, addr, [0; 4]),
+            Shape::Segment { toggle, data, last } => {
+                packet.set_command(data.command(spec.segment, toggle, last));
+                packet.set_segment(data.bytes);
+                return;
+            }
+            Shape::Toggle { toggle } => {
+                packet.set_command((spec.toggle << 5) | (u8::from(toggle) << 4));
+                packet.set_segment([0; 7]);
+                return;
+            }
+        };
+        packet.set_command(command);
+        packet.set_addr(addr);
+        packet.set_data(data);
+    }
+}
+
+/// The payload, parsing and frame methods every SDO command type shares: `$name` goes out on
+/// `$cob` (`$function`) and is read and written through its `parse` and `emit`.
+macro_rules! sdo_wire {
+    ($name:ident, $function:ident, $cob:ident, $frames:literal, $what:literal) => {
+        impl $name {
+            /// Return the payload length.
+            pub const fn buffer_len(&self) -> usize {
+                LEN
+            }
+
+            /// Return the payload.
+            pub fn to_bytes(&self) -> [u8; LEN] {
+                let mut buf = [0; LEN];
+                self.emit(&mut Packet::new_unchecked(&mut buf[..]));
+                buf
+            }
+
+            /// Parse a payload.
+            ///
+            /// # Errors
+            #[doc = concat!("As [`Packet::new_checked`] and [`", stringify!($name), "::parse`].")]
+            pub fn from_bytes(data: &[u8]) -> Result<$name, Error> {
+                $name::parse(&Packet::new_checked(data)?)
+            }
+
+            #[doc = concat!("Decode a ", $what, " frame (COB-ID ", $frames, ") into the server node and the ", $what, ".")]
+            ///
+            /// # Errors
+            #[doc = concat!("[`Error::UnexpectedCobId`] and the errors of [`", stringify!($name), "::from_bytes`].")]
+            pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, $name), Error> {
+                let (cob, data) = frame::cob_and_data(frame)?;
+                match cob.function() {
+                    (FunctionCode::$function, Some(node)) => Ok((node, $name::from_bytes(data)?)),
+                    _ => Err(Error::UnexpectedCobId(cob.raw())),
+                }
+            }
+
+            #[doc = concat!("Build the ", $what, " frame of the server `server`.")]
+            pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
+                frame::classic(CobId::$cob(server), &self.to_bytes())
+            }
+        }
+    };
+}
+
+sdo_wire!(SdoRequest, SdoRx, sdo_rx, "0x601..=0x67F", "request");
+sdo_wire!(SdoResponse, SdoTx, sdo_tx, "0x581..=0x5FF", "response");
+sdo_wire!(ClientCommand, SdoRx, sdo_rx, "0x601..=0x67F", "request");
+sdo_wire!(ServerCommand, SdoTx, sdo_tx, "0x581..=0x5FF", "response");
+
 /// Every command a client sends in the expedited and segmented protocols (CiA 301 §7.2.4.3).
 ///
 /// The expedited subset is also [`SdoRequest`]; this type adds the segmented forms. Block
@@ -1011,135 +1107,41 @@ impl ClientCommand {
     /// # Errors
     /// [`Error::ReservedBits`] if reserved bits of the command byte are set.
     pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<ClientCommand, Error> {
-        let addr = packet.addr();
-        Ok(match packet.specifier() {
-            ccs::INITIATE_DOWNLOAD => {
-                reserved_clear(packet, 0x10)?;
-                if packet.expedited() {
-                    ClientCommand::ExpeditedDownload {
-                        addr,
-                        data: expedited_data(packet),
-                    }
-                } else {
-                    ClientCommand::InitiateDownload {
-                        addr,
-                        size: indicated_size(packet),
-                    }
-                }
+        Ok(match Shape::parse(packet, &CLIENT)? {
+            Shape::Expedited { addr, data } => ClientCommand::ExpeditedDownload { addr, data },
+            Shape::Segmented { addr, size } => ClientCommand::InitiateDownload { addr, size },
+            Shape::Named { addr } => ClientCommand::InitiateUpload { addr },
+            Shape::Segment { toggle, data, last } => {
+                ClientCommand::DownloadSegment { toggle, data, last }
             }
-            ccs::DOWNLOAD_SEGMENT => ClientCommand::DownloadSegment {
-                toggle: packet.toggle(),
-                data: SegmentData::of_packet(packet),
-                last: packet.last(),
-            },
-            ccs::INITIATE_UPLOAD => {
-                reserved_clear(packet, 0x1F)?;
-                ClientCommand::InitiateUpload { addr }
-            }
-            ccs::UPLOAD_SEGMENT => {
-                reserved_clear(packet, 0x0F)?;
-                ClientCommand::UploadSegment {
-                    toggle: packet.toggle(),
-                }
-            }
-            ccs::ABORT => {
-                reserved_clear(packet, 0x1F)?;
-                ClientCommand::Abort {
-                    addr,
-                    code: AbortCode(u32::from_le_bytes(packet.data())),
-                }
-            }
-            ccs => ClientCommand::Unsupported { ccs, addr },
+            Shape::Toggle { toggle } => ClientCommand::UploadSegment { toggle },
+            Shape::Abort { addr, code } => ClientCommand::Abort { addr, code },
+            Shape::Unsupported { spec, addr } => ClientCommand::Unsupported { ccs: spec, addr },
         })
-    }
-
-    /// Return the payload length.
-    pub const fn buffer_len(&self) -> usize {
-        LEN
     }
 
     /// Return the object the command names (segments name none).
     pub const fn addr(&self) -> Option<ObjectAddr> {
-        match *self {
-            ClientCommand::ExpeditedDownload { addr, .. }
-            | ClientCommand::InitiateDownload { addr, .. }
-            | ClientCommand::InitiateUpload { addr }
-            | ClientCommand::Abort { addr, .. }
-            | ClientCommand::Unsupported { addr, .. } => Some(addr),
-            ClientCommand::DownloadSegment { .. } | ClientCommand::UploadSegment { .. } => None,
-        }
+        self.shape().addr()
     }
 
     /// Write the command into a packet of [`LEN`] bytes (unused bytes are zero).
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
+        self.shape().emit(packet, &CLIENT);
+    }
+
+    const fn shape(&self) -> Shape {
         match *self {
-            ClientCommand::ExpeditedDownload { addr, data } => {
-                packet.set_command(expedited_command(ccs::INITIATE_DOWNLOAD, &data));
-                packet.set_addr(addr);
-                packet.set_data(data.raw());
-            }
-            ClientCommand::InitiateDownload { addr, size } => {
-                let s = u8::from(size.is_some());
-                packet.set_command((ccs::INITIATE_DOWNLOAD << 5) | s);
-                packet.set_addr(addr);
-                packet.set_data(size.unwrap_or(0).to_le_bytes());
-            }
+            ClientCommand::ExpeditedDownload { addr, data } => Shape::Expedited { addr, data },
+            ClientCommand::InitiateDownload { addr, size } => Shape::Segmented { addr, size },
+            ClientCommand::InitiateUpload { addr } => Shape::Named { addr },
             ClientCommand::DownloadSegment { toggle, data, last } => {
-                packet.set_command(data.command(ccs::DOWNLOAD_SEGMENT, toggle, last));
-                packet.set_segment(data.bytes);
+                Shape::Segment { toggle, data, last }
             }
-            ClientCommand::InitiateUpload { addr } => {
-                packet.set_command(ccs::INITIATE_UPLOAD << 5);
-                packet.set_addr(addr);
-                packet.set_data([0; 4]);
-            }
-            ClientCommand::UploadSegment { toggle } => {
-                packet.set_command((ccs::UPLOAD_SEGMENT << 5) | (u8::from(toggle) << 4));
-                packet.set_segment([0; 7]);
-            }
-            ClientCommand::Abort { addr, code } => {
-                packet.set_command(ccs::ABORT << 5);
-                packet.set_addr(addr);
-                packet.set_data(code.0.to_le_bytes());
-            }
-            ClientCommand::Unsupported { ccs, addr } => {
-                packet.set_command((ccs & 0x07) << 5);
-                packet.set_addr(addr);
-                packet.set_data([0; 4]);
-            }
+            ClientCommand::UploadSegment { toggle } => Shape::Toggle { toggle },
+            ClientCommand::Abort { addr, code } => Shape::Abort { addr, code },
+            ClientCommand::Unsupported { ccs, addr } => Shape::Unsupported { spec: ccs, addr },
         }
-    }
-
-    /// Return the payload.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut buf = [0; LEN];
-        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
-        buf
-    }
-
-    /// Parse a payload.
-    ///
-    /// # Errors
-    /// As [`Packet::new_checked`] and [`ClientCommand::parse`].
-    pub fn from_bytes(data: &[u8]) -> Result<ClientCommand, Error> {
-        ClientCommand::parse(&Packet::new_checked(data)?)
-    }
-
-    /// Decode a request frame (COB-ID 0x601..=0x67F) into the server node and the command.
-    ///
-    /// # Errors
-    /// [`Error::UnexpectedCobId`] and the errors of [`ClientCommand::from_bytes`].
-    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, ClientCommand), Error> {
-        let (cob, data) = frame::cob_and_data(frame)?;
-        match cob.function() {
-            (FunctionCode::SdoRx, Some(node)) => Ok((node, ClientCommand::from_bytes(data)?)),
-            _ => Err(Error::UnexpectedCobId(cob.raw())),
-        }
-    }
-
-    /// Build the request frame to `server`.
-    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
-        frame::classic(CobId::sdo_rx(server), &self.to_bytes())
     }
 }
 
@@ -1214,135 +1216,41 @@ impl ServerCommand {
     /// # Errors
     /// [`Error::ReservedBits`] if reserved bits of the command byte are set.
     pub fn parse<T: AsRef<[u8]> + ?Sized>(packet: &Packet<&T>) -> Result<ServerCommand, Error> {
-        let addr = packet.addr();
-        Ok(match packet.specifier() {
-            scs::INITIATE_UPLOAD => {
-                reserved_clear(packet, 0x10)?;
-                if packet.expedited() {
-                    ServerCommand::ExpeditedUpload {
-                        addr,
-                        data: expedited_data(packet),
-                    }
-                } else {
-                    ServerCommand::InitiateUpload {
-                        addr,
-                        size: indicated_size(packet),
-                    }
-                }
+        Ok(match Shape::parse(packet, &SERVER)? {
+            Shape::Expedited { addr, data } => ServerCommand::ExpeditedUpload { addr, data },
+            Shape::Segmented { addr, size } => ServerCommand::InitiateUpload { addr, size },
+            Shape::Named { addr } => ServerCommand::InitiateDownload { addr },
+            Shape::Segment { toggle, data, last } => {
+                ServerCommand::UploadSegment { toggle, data, last }
             }
-            scs::INITIATE_DOWNLOAD => {
-                reserved_clear(packet, 0x1F)?;
-                ServerCommand::InitiateDownload { addr }
-            }
-            scs::DOWNLOAD_SEGMENT => {
-                reserved_clear(packet, 0x0F)?;
-                ServerCommand::DownloadSegment {
-                    toggle: packet.toggle(),
-                }
-            }
-            scs::UPLOAD_SEGMENT => ServerCommand::UploadSegment {
-                toggle: packet.toggle(),
-                data: SegmentData::of_packet(packet),
-                last: packet.last(),
-            },
-            scs::ABORT => {
-                reserved_clear(packet, 0x1F)?;
-                ServerCommand::Abort {
-                    addr,
-                    code: AbortCode(u32::from_le_bytes(packet.data())),
-                }
-            }
-            scs => ServerCommand::Unsupported { scs, addr },
+            Shape::Toggle { toggle } => ServerCommand::DownloadSegment { toggle },
+            Shape::Abort { addr, code } => ServerCommand::Abort { addr, code },
+            Shape::Unsupported { spec, addr } => ServerCommand::Unsupported { scs: spec, addr },
         })
-    }
-
-    /// Return the payload length.
-    pub const fn buffer_len(&self) -> usize {
-        LEN
     }
 
     /// Return the object the command names (segments name none).
     pub const fn addr(&self) -> Option<ObjectAddr> {
-        match *self {
-            ServerCommand::ExpeditedUpload { addr, .. }
-            | ServerCommand::InitiateUpload { addr, .. }
-            | ServerCommand::InitiateDownload { addr }
-            | ServerCommand::Abort { addr, .. }
-            | ServerCommand::Unsupported { addr, .. } => Some(addr),
-            ServerCommand::DownloadSegment { .. } | ServerCommand::UploadSegment { .. } => None,
-        }
+        self.shape().addr()
     }
 
     /// Write the command into a packet of [`LEN`] bytes (unused bytes are zero).
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, packet: &mut Packet<T>) {
+        self.shape().emit(packet, &SERVER);
+    }
+
+    const fn shape(&self) -> Shape {
         match *self {
-            ServerCommand::ExpeditedUpload { addr, data } => {
-                packet.set_command(expedited_command(scs::INITIATE_UPLOAD, &data));
-                packet.set_addr(addr);
-                packet.set_data(data.raw());
-            }
-            ServerCommand::InitiateUpload { addr, size } => {
-                let s = u8::from(size.is_some());
-                packet.set_command((scs::INITIATE_UPLOAD << 5) | s);
-                packet.set_addr(addr);
-                packet.set_data(size.unwrap_or(0).to_le_bytes());
-            }
-            ServerCommand::InitiateDownload { addr } => {
-                packet.set_command(scs::INITIATE_DOWNLOAD << 5);
-                packet.set_addr(addr);
-                packet.set_data([0; 4]);
-            }
-            ServerCommand::DownloadSegment { toggle } => {
-                packet.set_command((scs::DOWNLOAD_SEGMENT << 5) | (u8::from(toggle) << 4));
-                packet.set_segment([0; 7]);
-            }
+            ServerCommand::ExpeditedUpload { addr, data } => Shape::Expedited { addr, data },
+            ServerCommand::InitiateUpload { addr, size } => Shape::Segmented { addr, size },
+            ServerCommand::InitiateDownload { addr } => Shape::Named { addr },
             ServerCommand::UploadSegment { toggle, data, last } => {
-                packet.set_command(data.command(scs::UPLOAD_SEGMENT, toggle, last));
-                packet.set_segment(data.bytes);
+                Shape::Segment { toggle, data, last }
             }
-            ServerCommand::Abort { addr, code } => {
-                packet.set_command(scs::ABORT << 5);
-                packet.set_addr(addr);
-                packet.set_data(code.0.to_le_bytes());
-            }
-            ServerCommand::Unsupported { scs, addr } => {
-                packet.set_command((scs & 0x07) << 5);
-                packet.set_addr(addr);
-                packet.set_data([0; 4]);
-            }
+            ServerCommand::DownloadSegment { toggle } => Shape::Toggle { toggle },
+            ServerCommand::Abort { addr, code } => Shape::Abort { addr, code },
+            ServerCommand::Unsupported { scs, addr } => Shape::Unsupported { spec: scs, addr },
         }
-    }
-
-    /// Return the payload.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut buf = [0; LEN];
-        self.emit(&mut Packet::new_unchecked(&mut buf[..]));
-        buf
-    }
-
-    /// Parse a payload.
-    ///
-    /// # Errors
-    /// As [`Packet::new_checked`] and [`ServerCommand::parse`].
-    pub fn from_bytes(data: &[u8]) -> Result<ServerCommand, Error> {
-        ServerCommand::parse(&Packet::new_checked(data)?)
-    }
-
-    /// Decode a response frame (COB-ID 0x581..=0x5FF) into the server node and the command.
-    ///
-    /// # Errors
-    /// [`Error::UnexpectedCobId`] and the errors of [`ServerCommand::from_bytes`].
-    pub fn from_frame<F: Frame>(frame: &F) -> Result<(NodeId, ServerCommand), Error> {
-        let (cob, data) = frame::cob_and_data(frame)?;
-        match cob.function() {
-            (FunctionCode::SdoTx, Some(node)) => Ok((node, ServerCommand::from_bytes(data)?)),
-            _ => Err(Error::UnexpectedCobId(cob.raw())),
-        }
-    }
-
-    /// Build the response frame of `server`.
-    pub fn to_frame<F: Frame>(&self, server: NodeId) -> F {
-        frame::classic(CobId::sdo_tx(server), &self.to_bytes())
     }
 }
 
