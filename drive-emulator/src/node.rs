@@ -41,7 +41,7 @@ use slave::od::Value;
 use slave::{Disposition, Event, Events, Slave};
 
 use crate::od::{DriveDictionary, DriveSetup, to_units_i32};
-use emulator::{Event as ShellEvent, NodeOutput};
+use emulator::{LogEvent, NodeOutput};
 use plant::{Plant, Simulator, StepReport};
 
 /// What the node counted (the slave core's counters plus the drive's own).
@@ -586,7 +586,7 @@ impl DriveNode {
         if let Some(frame) = self.slave.emcy(code, [0; 5]) {
             out.control.push(frame);
         }
-        out.events.push(ShellEvent::Fault { code: code.0 });
+        out.events.push(LogEvent::Fault { code: code.0 });
         if let Some(t) = self.state.on_fault() {
             self.state = t.to;
             self.standstill_s = 0.0;

@@ -25,7 +25,7 @@ mod serve;
 pub mod testing;
 pub mod truth;
 
-pub use node::{Event, Node, NodeOutput};
+pub use node::{LogEvent, Node, NodeOutput};
 pub use program::{Program, main};
 pub use serve::{RunError, SEND_WARNING_INTERVAL, SendWarnings, ServeSummary, serve};
 pub use truth::TruthSource;

@@ -14,7 +14,7 @@ pub struct NodeOutput<F = Frame> {
     /// True plant states for the plant link, each with the node time it belongs to.
     pub plant_link: Vec<(Duration, PlantState)>,
     /// What the shell logs.
-    pub events: Vec<Event>,
+    pub events: Vec<LogEvent>,
 }
 
 impl<F> Default for NodeOutput<F> {
@@ -36,9 +36,10 @@ impl<F> NodeOutput<F> {
     }
 }
 
-/// Something a node reports for the log, beyond its frames.
+/// Something a node reports for the shell to log, beyond its frames (what the CANopen core
+/// tells the device application is `slave::Event`, a different thing).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Event {
+pub enum LogEvent {
     /// The node entered a fault and announced it with this EMCY error code.
     Fault {
         /// The EMCY error code.
@@ -46,10 +47,10 @@ pub enum Event {
     },
 }
 
-impl fmt::Display for Event {
+impl fmt::Display for LogEvent {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Event::Fault { code } => write!(f, "fault, EMCY {code:#06x}"),
+            LogEvent::Fault { code } => write!(f, "fault, EMCY {code:#06x}"),
         }
     }
 }
