@@ -14,7 +14,7 @@
 //! | `faults` | kill -9 of each program, and a restarted emulator, judged from the candump logs |
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
-//! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
+//! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s; `probe --plan` shows a vendor drive's remap, and nothing once commissioned |
 
 #[macro_use]
 #[path = "vcan/util.rs"]

@@ -246,43 +246,58 @@ fn print_node(id: u8, r: &NodeReport) {
 }
 
 /// What commissioning `plan` would write into its node now: the configure step's own
-/// conversation as a preview ([`Configure::preview`]), its reads answered by the node over the
-/// master's SDO client and its writes kept, so nothing reaches the node but uploads. Frames
-/// other than SDO answers are dropped (the probe starts nothing, so nothing else concerns it).
+/// conversation as a preview ([`Configure::preview`]), its reads answered by the node and its
+/// writes kept, so nothing reaches the node but uploads.
 async fn preview<B: Bus>(
     bus: &mut B,
     config: &rig::Config,
     plan: &NodePlan,
     timeout: Duration,
 ) -> Result<Result<Vec<(ObjectAddr, SdoData)>, commission::CommissionError>, Failure> {
-    let bus_error = |e: bus::Error| Failure::runtime(anyhow::anyhow!("{e}"));
+    let mut step = Configure::preview(plan.clone(), 0);
+    let ended = converse(bus, &config.catalogue, &mut step, timeout)
+        .await
+        .map_err(|e| Failure::runtime(anyhow::anyhow!("{e}")))?;
+    match ended {
+        Ok(_) => Ok(Ok(step.writes().to_vec())),
+        Err(ConfigureError::Commission(e)) => Ok(Err(e)),
+        Err(ConfigureError::Sdo(e)) => Err(Failure::runtime(anyhow::anyhow!(
+            "node {}: {e}",
+            plan.node.get()
+        ))),
+    }
+}
+
+/// Run the configuration step `step` to its end over `bus`, with the master's SDO client
+/// driven by tokio's clock. Frames other than SDO answers are dropped: nothing else concerns
+/// a conversation run on its own (the probe starts no node).
+///
+/// # Errors
+/// A bus failure.
+pub async fn converse<B: Bus>(
+    bus: &mut B,
+    catalogue: &protocol::catalogue::Catalogue,
+    step: &mut Configure,
+    timeout: Duration,
+) -> Result<Result<commission::Tally, ConfigureError>, bus::Error> {
     let started = Instant::now();
     let since = || Instant::now().saturating_duration_since(started);
-    let mut step = Configure::preview(plan.clone(), 0);
     let mut sdo = SdoClient::new(timeout);
     let mut frames: Vec<Frame> = Vec::new();
     let mut ended = step.start(Duration::ZERO, &mut sdo, &mut frames);
     loop {
         for frame in frames.drain(..) {
-            bus.send(&frame).await.map_err(bus_error)?;
+            bus.send(&frame).await?;
         }
-        match ended.take() {
-            None => {}
-            Some(Ok(_)) => return Ok(Ok(step.writes().to_vec())),
-            Some(Err(ConfigureError::Commission(e))) => return Ok(Err(e)),
-            Some(Err(ConfigureError::Sdo(e))) => {
-                return Err(Failure::runtime(anyhow::anyhow!(
-                    "node {}: {e}",
-                    plan.node.get()
-                )));
-            }
+        if let Some(ended) = ended {
+            return Ok(ended);
         }
         let mut done = Vec::new();
         let deadline = started + sdo.next_deadline().unwrap_or(Duration::ZERO);
         tokio::select! {
             r = bus.recv() => {
-                let r = r.map_err(bus_error)?;
-                if let Message::SdoResponse { node, .. } = config.catalogue.classify(&r.frame) {
+                let r = r?;
+                if let Message::SdoResponse { node, .. } = catalogue.classify(&r.frame) {
                     done.extend(sdo.on_response(since(), node, r.frame.data(), &mut frames));
                 }
             }
