@@ -33,6 +33,8 @@ use crate::od::{Index, ObjectAddr};
 
 #[cfg(feature = "std")]
 pub mod client;
+#[cfg(all(feature = "std", any(test, feature = "scripted")))]
+pub mod scripted;
 
 mod field {
     use core::ops::Range;

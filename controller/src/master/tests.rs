@@ -11,9 +11,8 @@ use protocol::emcy::{EmcyRepr, ErrorCode};
 use protocol::heartbeat::{HeartbeatRepr, NmtState};
 use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::od::{self, ObjectAddr};
-use protocol::sdo::{
-    AbortCode, ClientCommand, SdoData, SdoRequest, SdoResponse, SegmentData, ServerCommand,
-};
+use protocol::sdo::scripted::{Fault, Scripted};
+use protocol::sdo::{AbortCode, ClientCommand, SdoData, SdoRequest, SdoResponse, ServerCommand};
 
 use super::boot::{Boot, BootStep, Expectations, Job, Task};
 use super::configure::Configure;
@@ -913,28 +912,11 @@ fn the_dry_run_never_enables_the_drive() {
     );
 }
 
-/// How the scripted peer of a segmented transfer breaks the protocol.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Fault {
-    None,
-    /// Answer segment `k` (0-based, counted from each initiate) with the wrong toggle bit.
-    FlipToggle(usize),
-    /// Send segment `k`, not the last, with 6 bytes.
-    ShortSegment(usize),
-    /// Never answer segment `k`.
-    Silent(usize),
-}
-
-/// One object of any length, served segmented by a scripted peer.
+/// A scripted SDO server for one object of one node.
 struct Peer {
     node: u8,
     addr: ObjectAddr,
-    value: Vec<u8>,
-    fault: Fault,
-    /// Bytes of the upload sent so far, segments of this transfer answered so far.
-    sent: usize,
-    segment: usize,
-    received: Vec<u8>,
+    server: Scripted,
 }
 
 impl Peer {
@@ -942,58 +924,8 @@ impl Peer {
         Peer {
             node,
             addr,
-            value: value.to_vec(),
-            fault,
-            sent: 0,
-            segment: 0,
-            received: Vec::new(),
+            server: Scripted::new(value, fault),
         }
-    }
-
-    /// The answer to the request `payload`; `None` when it stays silent.
-    fn answer(&mut self, payload: &[u8]) -> Option<ServerCommand> {
-        let k = self.segment;
-        Some(match ClientCommand::from_bytes(payload).unwrap() {
-            ClientCommand::InitiateUpload { addr } => {
-                assert_eq!(addr, self.addr);
-                (self.sent, self.segment) = (0, 0);
-                ServerCommand::InitiateUpload {
-                    addr,
-                    size: Some(self.value.len() as u32),
-                }
-            }
-            ClientCommand::InitiateDownload { addr, size } => {
-                assert_eq!(addr, self.addr);
-                assert_eq!(size, Some(self.value.len() as u32));
-                self.segment = 0;
-                self.received.clear();
-                ServerCommand::InitiateDownload { addr }
-            }
-            _ if self.fault == Fault::Silent(k) => return None,
-            ClientCommand::UploadSegment { toggle } => {
-                self.segment += 1;
-                let mut end = (self.sent + 7).min(self.value.len());
-                let last = end == self.value.len();
-                if self.fault == Fault::ShortSegment(k) && !last {
-                    end -= 1;
-                }
-                let data = SegmentData::from_slice(&self.value[self.sent..end]).unwrap();
-                self.sent = end;
-                ServerCommand::UploadSegment {
-                    toggle: toggle ^ (self.fault == Fault::FlipToggle(k)),
-                    data,
-                    last,
-                }
-            }
-            ClientCommand::DownloadSegment { toggle, data, .. } => {
-                self.segment += 1;
-                self.received.extend_from_slice(data.as_bytes());
-                ServerCommand::DownloadSegment {
-                    toggle: toggle ^ (self.fault == Fault::FlipToggle(k)),
-                }
-            }
-            other => panic!("unexpected request {other:?}"),
-        })
     }
 }
 
@@ -1057,14 +989,11 @@ impl Bench {
             if self.end.is_some() || node != peer.node || other {
                 return;
             }
-            if matches!(command, ClientCommand::Abort { .. }) {
-                return;
-            }
-            let Some(response) = peer.answer(&payload) else {
+            let Some(response) = peer.server.answer(&payload) else {
                 return;
             };
             let before = self.frames.len();
-            self.rx(response.to_frame(id(peer.node)));
+            self.rx(sdo_response(peer.node, response));
             let requested = self.frames[before..]
                 .iter()
                 .any(|(_, f)| ClientCommand::from_frame(f).is_ok());
@@ -1074,6 +1003,11 @@ impl Bench {
         }
         panic!("the transfer does not end");
     }
+}
+
+/// The response frame of `node` carrying `payload`.
+fn sdo_response(node: u8, payload: [u8; 8]) -> Frame {
+    protocol::frame::classic(protocol::CobId::sdo_tx(id(node)), &payload)
 }
 
 const NAME: ObjectAddr = ObjectAddr::new(0x1008, 0);
@@ -1125,8 +1059,8 @@ fn a_segmented_upload_and_download_run_through_the_boot() {
     assert_eq!((addr, size), (device, Some(written.len() as u32)));
     let mut store = Peer::new(CART, device, &written, Fault::None);
     b.serve(&mut store);
-    assert_eq!(store.received, written);
-    assert_eq!(store.segment, written.len().div_ceil(7));
+    assert_eq!(store.server.received(), written);
+    assert_eq!(store.server.segments(), written.len().div_ceil(7));
     assert!(b.end.is_none(), "{:?}", b.end);
     assert!(
         b.master.is_running(),
@@ -1245,8 +1179,8 @@ fn each_segment_has_its_own_timeout() {
             break;
         }
         b.after(ms(150));
-        let response = peer.answer(&payload).unwrap();
-        b.rx(response.to_frame(id(CART)));
+        let response = peer.server.answer(&payload).unwrap();
+        b.rx(sdo_response(CART, response));
     }
     assert!(b.end.is_none(), "{:?}", b.end);
     assert!(b.master.is_running());

@@ -409,6 +409,7 @@ impl ClientTransfer {
 
 #[cfg(test)]
 mod test {
+    use super::super::scripted::{Fault, Scripted};
     use super::*;
     use proptest::prelude::*;
     use std::vec;
@@ -419,124 +420,11 @@ mod test {
         NodeId::new(1).unwrap()
     }
 
-    /// How the scripted server misbehaves.
-    #[derive(Debug, Clone, Copy, PartialEq)]
-    enum Fault {
-        None,
-        /// Answer segment `k` (0-based) with the wrong toggle bit.
-        FlipToggle(usize),
-        /// Send segment `k`, not the last, with one byte less.
-        ShortSegment(usize),
-        /// Indicate this many bytes more than the value has (may be negative).
-        WrongSize(i64),
-        /// Answer the initiate request about another object.
-        OtherObject,
-        /// Answer segment `k` with an initiate response.
-        WrongCommand(usize),
-        /// Answer nothing from segment `k` on.
-        Silent(usize),
-    }
-
-    /// A scripted server holding one value: serves uploads of it and takes downloads into it.
-    struct Scripted {
-        value: Vec<u8>,
-        fault: Fault,
-        sent: usize,
-        segment: usize,
-        toggle: bool,
-        received: Vec<u8>,
-    }
-
-    impl Scripted {
-        fn new(value: &[u8], fault: Fault) -> Scripted {
-            Scripted {
-                value: value.to_vec(),
-                fault,
-                sent: 0,
-                segment: 0,
-                toggle: false,
-                received: Vec::new(),
-            }
-        }
-
-        fn answer(&mut self, request: [u8; LEN]) -> Option<[u8; LEN]> {
-            let command = ClientCommand::from_bytes(&request).unwrap();
-            let k = self.segment;
-            if self.fault == Fault::Silent(k) {
-                return None;
-            }
-            let response = match command {
-                ClientCommand::InitiateUpload { addr } => {
-                    let addr = if self.fault == Fault::OtherObject {
-                        ObjectAddr::new(0x1009, 0)
-                    } else {
-                        addr
-                    };
-                    match SdoData::from_slice(&self.value) {
-                        Some(data) if self.fault == Fault::None => {
-                            ServerCommand::ExpeditedUpload { addr, data }
-                        }
-                        _ => {
-                            let delta = match self.fault {
-                                Fault::WrongSize(d) => d,
-                                _ => 0,
-                            };
-                            let size = (self.value.len() as i64 + delta).max(0) as u32;
-                            ServerCommand::InitiateUpload {
-                                addr,
-                                size: Some(size),
-                            }
-                        }
-                    }
-                }
-                ClientCommand::UploadSegment { toggle } => {
-                    self.segment += 1;
-                    if self.fault == Fault::WrongCommand(k) {
-                        ServerCommand::InitiateDownload { addr: NAME }
-                    } else {
-                        let mut end = (self.sent + 7).min(self.value.len());
-                        let last = end == self.value.len();
-                        if self.fault == Fault::ShortSegment(k) && !last {
-                            end -= 1;
-                        }
-                        let data = SegmentData::from_slice(&self.value[self.sent..end]).unwrap();
-                        self.sent = end;
-                        let flip = self.fault == Fault::FlipToggle(k);
-                        ServerCommand::UploadSegment {
-                            toggle: toggle ^ flip,
-                            data,
-                            last,
-                        }
-                    }
-                }
-                ClientCommand::ExpeditedDownload { addr, data } => {
-                    self.received = data.as_bytes().to_vec();
-                    ServerCommand::InitiateDownload { addr }
-                }
-                ClientCommand::InitiateDownload { addr, .. } => {
-                    ServerCommand::InitiateDownload { addr }
-                }
-                ClientCommand::DownloadSegment { toggle, data, .. } => {
-                    self.segment += 1;
-                    assert_eq!(toggle, self.toggle, "the client alternates the toggle");
-                    self.toggle = !self.toggle;
-                    self.received.extend_from_slice(data.as_bytes());
-                    let flip = self.fault == Fault::FlipToggle(k);
-                    ServerCommand::DownloadSegment {
-                        toggle: toggle ^ flip,
-                    }
-                }
-                other => panic!("unexpected request {other:?}"),
-            };
-            Some(response.to_bytes())
-        }
-    }
-
     /// Run a transfer against the scripted server: the last step, or `None` if it went silent.
     fn run(transfer: &mut ClientTransfer, server: &mut Scripted) -> Option<Step> {
         let mut request = transfer.start();
         for _ in 0..100 {
-            let response = server.answer(request)?;
+            let response = server.answer(&request)?;
             match transfer.on_response(&response) {
                 Step::Send(next) => request = next,
                 end => return Some(end),
@@ -680,7 +568,7 @@ mod test {
             let mut scripted = Scripted::new(&[], Fault::None);
             let mut down = ClientTransfer::download(server(), NAME, value.clone());
             prop_assert_eq!(run(&mut down, &mut scripted), Some(Step::Done(None)));
-            prop_assert_eq!(scripted.received, value);
+            prop_assert_eq!(scripted.received(), &value[..]);
         }
 
         #[test]
