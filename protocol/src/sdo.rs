@@ -792,6 +792,16 @@ impl SegmentData {
         })
     }
 
+    /// Cut the segment of `value` that starts at byte `*sent` (at most [`SegmentData::MAX`]
+    /// bytes) and move `*sent` past it: the segment, and whether it is the value's last.
+    pub fn next_of(value: &[u8], sent: &mut usize) -> (SegmentData, bool) {
+        let start = (*sent).min(value.len());
+        let end = (start + SegmentData::MAX).min(value.len());
+        *sent = end;
+        let segment = SegmentData::from_slice(&value[start..end]).unwrap_or_default();
+        (segment, end == value.len())
+    }
+
     /// Return the data bytes.
     pub fn as_bytes(&self) -> &[u8] {
         &self.bytes[..usize::from(self.len)]

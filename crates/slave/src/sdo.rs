@@ -444,10 +444,7 @@ impl Server {
         if toggle != *expected {
             return self.abort_transfer(AbortCode::TOGGLE_BIT);
         }
-        let end = (*sent + SegmentData::MAX).min(data.len());
-        let segment = SegmentData::from_slice(&data[*sent..end]).unwrap_or_default();
-        *sent = end;
-        let last = end == data.len();
+        let (segment, last) = SegmentData::next_of(data, sent);
         *expected = !toggle;
         *due = deadline;
         if last {

@@ -394,10 +394,7 @@ impl ClientTransfer {
             // The expedited download was acknowledged.
             return self.done(None);
         }
-        let end = (*sent + SegmentData::MAX).min(data.len());
-        let segment = SegmentData::from_slice(&data[*sent..end]).unwrap_or_default();
-        *sent = end;
-        let last = end == data.len();
+        let (segment, last) = SegmentData::next_of(data, sent);
         self.phase = Phase::Segment { toggle };
         Step::Send(self.send(ClientCommand::DownloadSegment {
             toggle,
