@@ -5,7 +5,8 @@
 //! `--all`), then identity, name and versions, heartbeat time and every PDO's parameters are
 //! read from all of them in parallel ([`crate::scan`]). `--plan` adds the commissioning plan
 //! of each configured node and, read against what the node holds now, the writes `controller
-//! run` would make. It never writes, never starts a node and never enables a drive.
+//! run` would make: the boot's own configuration step run as a preview. It never writes,
+//! never starts a node and never enables a drive.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -9,7 +9,7 @@
 //! a bus and this.
 //!
 //! * [`boot`] — the boot steps (await node, check device type and identity, configure, start).
-//! * [`sdo`] — the SDO client: transfers with timeout and retry.
+//! * [`sdo`] — the SDO client: transfers of any length with timeout and retry.
 //! * [`nodes`] — what the master knows of each node; receive counters; receive filters.
 //! * [`stop`] — the one owner of the stop: first cause wins, then the linger.
 //! * `run` — the cyclic phase: SYNC on the absolute grid, the compute deadline, supervision,

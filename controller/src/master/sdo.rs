@@ -152,11 +152,6 @@ impl Exchange {
         Exchange { transfer, client }
     }
 
-    /// The transfer.
-    pub fn transfer(&self) -> &Transfer {
-        &self.transfer
-    }
-
     /// Try again after a lost frame: the initiate request again, or, past it (a repeated
     /// segment would break the toggle), the transfer again from its initiate, which ends the
     /// server's transfer in progress.
