@@ -16,7 +16,7 @@
 //! | `config` | other interfaces and node IDs from a config file |
 //! | `gateway` | the controller in its own network namespace, through vxcan and the kernel's CAN gateway: boots, balances, the hop measured |
 //! | `reaction` | benchmark: the controller's reaction and SYNC timing against a minimal blocking-socket loop, alternating |
-//! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
+//! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s; `probe --plan` shows a vendor drive's remap, and nothing once commissioned |
 //! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
 
 #[macro_use]

@@ -11,8 +11,12 @@ use protocol::emcy::{EmcyRepr, ErrorCode};
 use protocol::heartbeat::{HeartbeatRepr, NmtState};
 use protocol::nmt::{NmtCommand, NmtRepr};
 use protocol::od::{self, ObjectAddr};
-use protocol::sdo::{AbortCode, SdoData, SdoRequest, SdoResponse};
+use protocol::sdo::scripted::{Fault, Scripted};
+use protocol::sdo::{AbortCode, ClientCommand, SdoData, SdoRequest, SdoResponse, ServerCommand};
 
+use super::boot::{Boot, BootStep, Expectations, Job, Task};
+use super::configure::Configure;
+use super::sdo::{SDO_ATTEMPTS, SdoClient, Transfer};
 use super::{Action, Master, MasterError, Report, RunOptions};
 use crate::control::supervisor::StopCause;
 use crate::telemetry::{Phase, Row};
@@ -35,6 +39,8 @@ struct Bench {
     master: Master<Frame>,
     t: Duration,
     sent: Vec<(Duration, Message)>,
+    /// The frames sent, as sent (a segment's data is not in its message).
+    frames: Vec<(Duration, Frame)>,
     rows: Vec<Row>,
     end: Option<Result<Report, MasterError>>,
     end_at: Option<Duration>,
@@ -54,6 +60,7 @@ impl Bench {
             master,
             t: Duration::ZERO,
             sent: Vec::new(),
+            frames: Vec::new(),
             rows: Vec::new(),
             end: None,
             end_at: None,
@@ -67,6 +74,7 @@ impl Bench {
                 Action::Send(f) => {
                     let m = self.config.catalogue.classify(&f);
                     self.sent.push((self.t, m));
+                    self.frames.push((self.t, f));
                 }
                 Action::Record(row) => self.rows.push(row),
                 Action::Log(..) => {}
@@ -902,4 +910,366 @@ fn the_dry_run_never_enables_the_drive() {
         "{:?}",
         b.commands()
     );
+}
+
+/// A scripted SDO server for one object of one node.
+struct Peer {
+    node: u8,
+    addr: ObjectAddr,
+    server: Scripted,
+}
+
+impl Peer {
+    fn new(node: u8, addr: ObjectAddr, value: &[u8], fault: Fault) -> Peer {
+        Peer {
+            node,
+            addr,
+            server: Scripted::new(value, fault),
+        }
+    }
+}
+
+impl Bench {
+    /// The boot's own steps, then `jobs`.
+    fn with_jobs(mut self, jobs: Vec<Job>) -> Bench {
+        let plan = crate::plan::plan(&self.config).unwrap();
+        let mut tasks = super::boot::tasks(
+            &self.config,
+            &plan,
+            &Expectations::of(&self.config.devices),
+            &RunOptions::default().devices,
+        );
+        tasks.extend(jobs.into_iter().map(Task::Check));
+        let timing = &self.config.timing;
+        self.master.stage = super::Stage::Boot(Boot::new(
+            tasks,
+            timing.boot_timeout_ms,
+            ms(2 * u64::from(timing.heartbeat_period_ms)),
+        ));
+        self
+    }
+
+    /// The last SDO request's server and payload, as sent.
+    fn last_payload(&self) -> (u8, Vec<u8>) {
+        self.frames
+            .iter()
+            .rev()
+            .find_map(|(_, f)| {
+                let raw = embedded_can::Frame::id(f);
+                let embedded_can::Id::Standard(id) = raw else {
+                    return None;
+                };
+                let id = id.as_raw();
+                (0x601..=0x67F)
+                    .contains(&id)
+                    .then(|| ((id - 0x600) as u8, embedded_can::Frame::data(f).to_vec()))
+            })
+            .expect("an SDO request")
+    }
+
+    /// Boot every node, answering the boot's own requests at once, up to the first request
+    /// to `peer`'s object.
+    fn boot_to(&mut self, peer: &Peer) {
+        for n in [DRIVE, CART, PENDULUM] {
+            self.boot_up(n);
+        }
+        while self.last_request().1.addr() != peer.addr {
+            assert!(self.end.is_none(), "boot failed: {:?}", self.end);
+            self.answer(0);
+        }
+    }
+
+    /// Let `peer` answer the requests for its object until it stays silent, the transfer
+    /// ends or the boot moves on.
+    fn serve(&mut self, peer: &mut Peer) {
+        for _ in 0..100 {
+            let (node, payload) = self.last_payload();
+            let command = ClientCommand::from_bytes(&payload).unwrap();
+            let other = command.addr().is_some_and(|a| a != peer.addr);
+            if self.end.is_some() || node != peer.node || other {
+                return;
+            }
+            let Some(response) = peer.server.answer(&payload) else {
+                return;
+            };
+            let before = self.frames.len();
+            self.rx(sdo_response(peer.node, response));
+            let requested = self.frames[before..]
+                .iter()
+                .any(|(_, f)| ClientCommand::from_frame(f).is_ok());
+            if !requested {
+                return;
+            }
+        }
+        panic!("the transfer does not end");
+    }
+}
+
+/// The response frame of `node` carrying `payload`.
+fn sdo_response(node: u8, payload: [u8; 8]) -> Frame {
+    protocol::frame::classic(protocol::CobId::sdo_tx(id(node)), &payload)
+}
+
+const NAME: ObjectAddr = ObjectAddr::new(0x1008, 0);
+const LONG_NAME: &[u8] = b"cart encoder, emulated";
+
+fn name_read() -> Job {
+    Job {
+        step: BootStep::CheckIdentity,
+        transfer: Transfer::read(id(CART), NAME),
+    }
+}
+
+/// The commands of the SDO requests sent to `node` from `from` on.
+fn commands(b: &Bench, node: u8, from: usize) -> Vec<ClientCommand> {
+    b.frames[from..]
+        .iter()
+        .filter_map(|(_, f)| ClientCommand::from_frame(f).ok())
+        .filter(|(n, _)| n.get() == node)
+        .map(|(_, c)| c)
+        .collect()
+}
+
+#[test]
+fn a_segmented_upload_and_download_run_through_the_boot() {
+    let device = ObjectAddr::new(0x2000, 0);
+    let written = b"a value of eleven bytes".to_vec();
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![
+        name_read(),
+        Job {
+            step: BootStep::Configure,
+            transfer: Transfer::write(id(CART), device, written.clone()),
+        },
+    ]);
+    let mut name = Peer::new(CART, NAME, LONG_NAME, Fault::None);
+    b.boot_to(&name);
+    let from = b.frames.len() - 1;
+    b.serve(&mut name);
+    let segments = LONG_NAME.len().div_ceil(7);
+    let upload = commands(&b, CART, from);
+    assert_eq!(upload.len(), 1 + segments + 1, "{upload:?}");
+    assert_eq!(upload[0], ClientCommand::InitiateUpload { addr: NAME });
+    for (k, c) in upload[1..=segments].iter().enumerate() {
+        assert_eq!(*c, ClientCommand::UploadSegment { toggle: k % 2 == 1 });
+    }
+    // The name read, the boot went on to the next job: the download, segmented.
+    let ClientCommand::InitiateDownload { addr, size } = upload[segments + 1] else {
+        panic!("not a segmented download: {:?}", upload[segments + 1]);
+    };
+    assert_eq!((addr, size), (device, Some(written.len() as u32)));
+    let mut store = Peer::new(CART, device, &written, Fault::None);
+    b.serve(&mut store);
+    assert_eq!(store.server.received(), written);
+    assert_eq!(store.server.segments(), written.len().div_ceil(7));
+    assert!(b.end.is_none(), "{:?}", b.end);
+    assert!(
+        b.master.is_running(),
+        "every node started after the last job"
+    );
+}
+
+#[test]
+fn an_expedited_value_still_goes_in_one_frame() {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![Job {
+        step: BootStep::Configure,
+        transfer: Transfer::write(id(CART), NAME, vec![1, 2, 3, 4]),
+    }]);
+    for n in [DRIVE, CART, PENDULUM] {
+        b.boot_up(n);
+    }
+    while b.last_request().1.addr() != NAME {
+        b.answer(0);
+    }
+    assert_eq!(
+        b.last_payload(),
+        (CART, vec![0x23, 0x08, 0x10, 0, 1, 2, 3, 4])
+    );
+    b.answer(0);
+    assert!(b.master.is_running());
+}
+
+/// Run the name read against a peer with `fault`: the boot's error and the commands sent.
+fn broken_name_read(fault: Fault) -> (String, Vec<ClientCommand>) {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![name_read()]);
+    let mut peer = Peer::new(CART, NAME, LONG_NAME, fault);
+    b.boot_to(&peer);
+    let from = b.frames.len() - 1;
+    b.serve(&mut peer);
+    for _ in 0..SDO_ATTEMPTS {
+        b.after(ms(200));
+        b.serve(&mut peer);
+    }
+    assert!(b.nmt().iter().all(|(_, c, _)| *c != NmtCommand::Start));
+    (b.error(), commands(&b, CART, from))
+}
+
+#[test]
+fn a_peer_that_breaks_the_toggle_fails_the_boot_with_an_abort() {
+    let (error, sent) = broken_name_read(Fault::FlipToggle(1));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: segment toggle bit 0: expected 1 \
+         (the client aborted with 0x05030000)"
+    );
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::TOGGLE_BIT
+        })
+    );
+    assert_eq!(
+        sent.len(),
+        1 + 2 + 1,
+        "initiate, two segments, abort: {sent:?}"
+    );
+}
+
+#[test]
+fn a_short_segment_fails_the_boot_with_an_abort() {
+    let (error, sent) = broken_name_read(Fault::ShortSegment(0));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: segment of 6 bytes before the last: \
+         expected 7 (the client aborted with 0x06070010)"
+    );
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::LENGTH_MISMATCH
+        })
+    );
+}
+
+#[test]
+fn a_peer_silent_mid_transfer_is_tried_again_from_the_initiate_then_aborted() {
+    let (error, sent) = broken_name_read(Fault::Silent(2));
+    assert_eq!(
+        error,
+        "node 2: check identity: SDO upload of 0x1008:00: no answer within 200 ms (3 tries)"
+    );
+    let initiates = sent
+        .iter()
+        .filter(|c| **c == ClientCommand::InitiateUpload { addr: NAME })
+        .count();
+    assert_eq!(initiates, SDO_ATTEMPTS as usize, "{sent:?}");
+    // Each try: initiate, segments 0, 1 and the unanswered 2; then the abort.
+    assert_eq!(sent.len(), 3 * 4 + 1, "{sent:?}");
+    assert_eq!(
+        sent.last(),
+        Some(&ClientCommand::Abort {
+            addr: NAME,
+            code: AbortCode::TIMEOUT
+        })
+    );
+}
+
+#[test]
+fn each_segment_has_its_own_timeout() {
+    let mut b = Bench::new(|_, _| {}).with_jobs(vec![name_read()]);
+    let mut peer = Peer::new(CART, NAME, LONG_NAME, Fault::None);
+    b.boot_to(&peer);
+    let from = b.frames.len() - 1;
+    // Every answer comes 150 ms after its request: the whole upload takes longer than one
+    // timeout (200 ms), no single answer does.
+    loop {
+        let (node, payload) = b.last_payload();
+        if node != CART || b.master.is_running() {
+            break;
+        }
+        b.after(ms(150));
+        let response = peer.server.answer(&payload).unwrap();
+        b.rx(sdo_response(CART, response));
+    }
+    assert!(b.end.is_none(), "{:?}", b.end);
+    assert!(b.master.is_running());
+    let sent = commands(&b, CART, from);
+    assert_eq!(
+        sent.len(),
+        1 + LONG_NAME.len().div_ceil(7),
+        "no retries: {sent:?}"
+    );
+}
+
+/// Run `step` against a device that holds `held` (zero where nothing is held) and keeps what
+/// is written: the commands sent, and the tally.
+fn converse(
+    step: &mut Configure,
+    held: &mut std::collections::BTreeMap<ObjectAddr, Vec<u8>>,
+) -> (Vec<ClientCommand>, crate::commission::Tally) {
+    let mut sdo = SdoClient::new(ms(100));
+    let mut frames: Vec<Frame> = Vec::new();
+    let mut sent = Vec::new();
+    let mut ended = step.start(Duration::ZERO, &mut sdo, &mut frames);
+    while ended.is_none() {
+        assert_eq!(frames.len(), 1, "one request at a time");
+        let (node, command) = ClientCommand::from_frame(&frames.pop().unwrap()).unwrap();
+        sent.push(command);
+        let response = match command {
+            ClientCommand::InitiateUpload { addr } => {
+                let value = held.get(&addr).cloned().unwrap_or(vec![0; 4]);
+                ServerCommand::ExpeditedUpload {
+                    addr,
+                    data: SdoData::from_slice(&value).unwrap(),
+                }
+            }
+            ClientCommand::ExpeditedDownload { addr, data } => {
+                held.insert(addr, data.as_bytes().to_vec());
+                ServerCommand::InitiateDownload { addr }
+            }
+            other => panic!("unexpected request {other:?}"),
+        };
+        let done = sdo
+            .on_response(Duration::ZERO, node, &response.to_bytes(), &mut frames)
+            .unwrap();
+        ended = step.on_done(Duration::ZERO, &done, &mut sdo, &mut frames);
+    }
+    (sent, ended.unwrap().unwrap())
+}
+
+#[test]
+fn a_preview_reads_the_node_and_keeps_the_writes_the_configuration_makes() {
+    let config = rig::Config::default();
+    let plan = crate::plan::plan(&config).unwrap();
+    let [drive, ..] = super::boot::plans(&config, &plan, &RunOptions::default().devices);
+    let mut factory = std::collections::BTreeMap::new();
+    let mut preview = Configure::preview(drive.clone(), 0);
+    let (previewed, tally) = {
+        let mut held = factory.clone();
+        let (sent, tally) = converse(&mut preview, &mut held);
+        assert_eq!(held, factory, "a preview writes nothing");
+        (sent, tally)
+    };
+    assert!(
+        previewed
+            .iter()
+            .all(|c| matches!(c, ClientCommand::InitiateUpload { .. })),
+        "{previewed:?}"
+    );
+    // The configuration itself, against the same device: the same conversation, its writes
+    // sent; the preview's writes are its downloads, the last value of each object.
+    let (configured, configured_tally) = converse(&mut Configure::new(drive, 0), &mut factory);
+    assert_eq!(tally, configured_tally);
+    let mut downloads: Vec<(ObjectAddr, SdoData)> = Vec::new();
+    for c in &configured {
+        if let ClientCommand::ExpeditedDownload { addr, data } = *c {
+            downloads.retain(|(a, _)| *a != addr);
+            downloads.push((addr, data));
+        }
+    }
+    assert!(!downloads.is_empty());
+    assert_eq!(preview.writes(), downloads);
+    // Every read the preview sent, the configuration sent too, in the same order.
+    let reads = |sent: &[ClientCommand]| -> Vec<ObjectAddr> {
+        sent.iter()
+            .filter_map(|c| match c {
+                ClientCommand::InitiateUpload { addr } => Some(*addr),
+                _ => None,
+            })
+            .collect()
+    };
+    let configured_reads = reads(&configured);
+    let mut rest = configured_reads.iter();
+    assert!(reads(&previewed).iter().all(|r| rest.any(|c| c == r)));
 }
