@@ -209,8 +209,17 @@ vcan_test!(
             std::thread::sleep(Duration::from_millis(100));
         }
         let mut probe = vcan_tests::env::program("controller");
-        probe.args(["probe", "--all", "--iface", &rig.spec.control]);
-        let out = run_ok(probe, Duration::from_secs(60));
+        // The interpreter in a software-emulated VM can take longer than the default 100 ms
+        // to answer: a slow node is what --timeout-ms is for.
+        probe.args([
+            "probe",
+            "--all",
+            "--timeout-ms",
+            "1000",
+            "--iface",
+            &rig.spec.control,
+        ]);
+        let out = run_ok(probe, Duration::from_secs(120));
         eprintln!("controller probe --all:\n{out}");
         slave.assert_running("after the probe");
         slave.signal(libc::SIGTERM);
