@@ -6,6 +6,8 @@ use std::time::Duration;
 use crate::cycle::{CycleAnalyzer, CycleSpec};
 use crate::load::{self, Bitrates, FrameBits, LoadMeter};
 use crate::parse::{self, CanFrame, FrameKind, Iface, ParseError, Parsed, Record, TimeKind};
+use crate::release::{self, Grid};
+use crate::report::format_id;
 use crate::report::{
     CycleSection, DropExample, IdLoad, IdReport, IfaceReport, InputReport, Malformed, ResponseRow,
     TimingReport,
@@ -89,6 +91,10 @@ struct Stream {
     in_cycle: bool,
     /// Serialiser state of the identifier's frame header, for the exact bit count.
     header: Option<protocol::bits::ClassicHeader>,
+    /// The frames' lateness against the stream's own release grid.
+    grid: Grid,
+    /// The latest release after the cycle's SYNC seen (a frame started on an idle bus), ns.
+    latest_sync_release_ns: Option<u64>,
 }
 
 impl Stream {
@@ -96,6 +102,8 @@ impl Stream {
         Stream {
             in_cycle,
             header: None,
+            grid: Grid::default(),
+            latest_sync_release_ns: None,
             key,
             count: 0,
             fd_frames: 0,
@@ -151,6 +159,10 @@ struct IfaceState {
     other: HashMap<u32, u32>,
     streams: Vec<Stream>,
     load: LoadMeter,
+    /// When the last frame ended, ns.
+    last_end_ns: Option<u64>,
+    /// When the last SYNC of the cycle ended, ns.
+    last_sync_ns: Option<u64>,
 }
 
 impl IfaceState {
@@ -167,6 +179,8 @@ impl IfaceState {
             other: HashMap::new(),
             streams: Vec::new(),
             load: LoadMeter::new(rates, series_points),
+            last_end_ns: None,
+            last_sync_ns: None,
         }
     }
 
@@ -484,10 +498,31 @@ impl Analyzer {
             _ => {}
         }
         let key = frame.key();
+        let rates = self.rates;
+        let is_sync = self.cycle.is_sync(key);
+        let bit_ns = 1_000_000_000 / u64::from(rates.nominal.max(1));
+        let (previous_end, last_sync) = (state.last_end_ns, state.last_sync_ns);
         let (bits, in_cycle) = match state.stream(key, t_ns, max_streams, &self.cycle) {
             Some(stream) => {
                 let bits = self.bits.bits_cached(frame, &mut stream.header);
                 stream.add(t_ns, frame, bits.as_ref());
+                if let Some(bits) = &bits {
+                    let transmission =
+                        rates.busy_ns(u64::from(bits.nominal[2]), u64::from(bits.data[2])) as u64;
+                    let idle =
+                        release::starts_on_idle_bus(t_ns, transmission, previous_end, bit_ns);
+                    stream.grid.frame(t_ns, transmission, idle);
+                    if let (true, false, true, Some(sync)) =
+                        (stream.in_cycle, is_sync, idle, last_sync)
+                    {
+                        let released = t_ns.saturating_sub(transmission).saturating_sub(sync);
+                        stream.latest_sync_release_ns = Some(
+                            stream
+                                .latest_sync_release_ns
+                                .map_or(released, |l| l.max(released)),
+                        );
+                    }
+                }
                 (bits, stream.in_cycle)
             }
             None => {
@@ -497,6 +532,10 @@ impl Analyzer {
         };
         if let Some(bits) = &bits {
             state.load.add(t_ns, bits);
+            state.last_end_ns = Some(t_ns);
+        }
+        if is_sync && in_cycle {
+            state.last_sync_ns = Some(t_ns);
         }
 
         if in_cycle && matches!(frame.kind, FrameKind::Data | FrameKind::Fd) {
@@ -624,7 +663,7 @@ fn iface_report(
             }
         })
         .collect();
-    let (response_times, utilisation) = response_rows(&streams, rates, cycle, span);
+    let (response_times, utilisation, findings) = response_rows(&streams, rates, cycle, span);
     IfaceReport {
         name: state.name.to_string_lossy(),
         frames: state.frames,
@@ -638,6 +677,7 @@ fn iface_report(
         ids,
         response_times,
         utilisation,
+        findings,
         load_series: state.load.series(),
     }
 }
@@ -663,15 +703,16 @@ const MIN_PERIODIC_FRAMES: u64 = 5;
 ///
 /// A stream is periodic when it has at least [`MIN_PERIODIC_FRAMES`] frames spread over at
 /// least half of the interface's time span (so boot-time SDO and NMT bursts are not), and at
-/// least 90 % of its periods lie within ±50 % of the median. Its period `T` is the median and
-/// its jitter `J = T − P_min`, with `P_min` the smallest period of at least `T/2` (shorter
-/// ones are taken as duplicate transmissions, not as jitter).
+/// least 90 % of its periods lie within ±50 % of the median. Its period `T` is the median; its
+/// release jitter `J` and its measured worst case come from the log as [`release`] describes:
+/// against the cycle's SYNC for the messages the cycle expects, against the stream's own grid
+/// for the others (SYNC included).
 fn response_rows(
     streams: &[&Stream],
     rates: &Bitrates,
     cycle: Option<&crate::cycle::CycleReport>,
     span_ns: u64,
-) -> (Vec<ResponseRow>, Option<f64>) {
+) -> (Vec<ResponseRow>, Option<f64>, Vec<String>) {
     let mut chosen = Vec::new();
     for s in streams {
         if s.key & parse::ERR_FLAG != 0
@@ -692,13 +733,12 @@ fn response_rows(
         if (within as f64) < 0.9 * period.count() as f64 {
             continue;
         }
-        let p_min = period.min_at_least(low).unwrap_or(median);
-        let p_max = period.max_at_most(high).unwrap_or(median);
-        chosen.push((*s, median, (median - p_min).max(0), p_max));
+        let observed = observed(s, cycle);
+        chosen.push((*s, median, observed));
     }
     let messages: Vec<Message> = chosen
         .iter()
-        .map(|&(s, period, jitter, _)| Message {
+        .map(|&(s, period, observed)| Message {
             priority: rta::arbitration_key(
                 s.key & parse::EFF_MASK,
                 s.key & parse::EFF_FLAG != 0,
@@ -711,7 +751,7 @@ fn response_rows(
                 s.max_len
             },
             period_ns: period as u64,
-            jitter_ns: jitter as u64,
+            jitter_ns: observed.jitter_ns,
         })
         .collect();
     let bounds = rta::analyse(&messages, rates.nominal);
@@ -722,49 +762,72 @@ fn response_rows(
             .map(|(m, b)| b.transmission_us * 1e3 / m.period_ns as f64)
             .sum()
     });
+    let mut findings = Vec::new();
     let rows = chosen
         .iter()
         .zip(&messages)
         .zip(bounds)
-        .map(|((&(s, period, jitter, p_max), m), bound)| {
-            let observed_c_us = rates.busy_ns(u64::from(s.max_exact_bits), 0) * 1e-3;
-            let (measured_us, basis) = measured(s, cycle, observed_c_us, period, p_max);
+        .map(|((&(s, period, observed), m), bound)| {
+            let id = s.key & parse::EFF_MASK;
+            let measured_within_bound = match (observed.measured_us, bound.response_us) {
+                (Some(measured), Some(bound)) => Some(measured <= bound),
+                _ => None,
+            };
+            if measured_within_bound == Some(false) {
+                findings.push(format!(
+                    "{}: measured worst case {:.1} µs ({}) exceeds the bound {:.1} µs: the bus \
+                     held more than the analysis knows of",
+                    format_id(id, m.extended),
+                    observed.measured_us.unwrap_or(0.0),
+                    observed.basis,
+                    bound.response_us.unwrap_or(0.0)
+                ));
+            }
             ResponseRow {
-                id: s.key & parse::EFF_MASK,
+                id,
                 extended: m.extended,
                 period_us: period as f64 * 1e-3,
-                jitter_us: jitter as f64 * 1e-3,
+                jitter_us: observed.jitter_ns as f64 * 1e-3,
+                within_deadline: bound.schedulable,
+                measured_within_bound,
                 bound,
                 deadline_us: period as f64 * 1e-3,
-                measured_us,
-                measured_basis: basis,
+                measured_us: observed.measured_us,
+                measured_basis: observed.basis,
             }
         })
         .collect();
-    (rows, utilisation)
+    (rows, utilisation, findings)
 }
 
-/// The measured worst case next to a bound: for cycle messages the largest SYNC → frame
-/// latency (which includes the node's reaction), for SYNC its peak-to-peak grid lateness plus
-/// its longest observed transmission, for other messages the largest period excess over the
-/// median (periods up to 1.5 T) plus the longest observed transmission.
-fn measured(
-    s: &Stream,
-    cycle: Option<&crate::cycle::CycleReport>,
-    observed_c_us: f64,
-    period: i64,
-    p_max: i64,
-) -> (Option<f64>, &'static str) {
-    if let Some(cycle) = cycle {
-        if s.key == cycle.sync_id {
-            return (cycle.jitter_us.map(|j| j + observed_c_us), "sync-grid");
-        }
-        if let Some(stream) = cycle.streams.iter().find(|t| t.id == s.key) {
-            return (stream.latency_us.map(|l| l.max), "sync-latency");
-        }
+/// What the log shows of one stream's releases.
+#[derive(Debug, Clone, Copy)]
+struct Observed {
+    /// The latest release seen after the message's trigger or grid slot, ns.
+    jitter_ns: u64,
+    /// The measured worst response, µs.
+    measured_us: Option<f64>,
+    /// `sync-latency` or `grid`.
+    basis: &'static str,
+}
+
+/// A message the cycle expects counts from its SYNC (its worst case the largest SYNC → frame
+/// latency); any other (SYNC included) from its own grid.
+fn observed(s: &Stream, cycle: Option<&crate::cycle::CycleReport>) -> Observed {
+    if let Some(cycle) = cycle
+        && s.key != cycle.sync_id
+        && let Some(stream) = cycle.streams.iter().find(|t| t.id == s.key)
+    {
+        return Observed {
+            jitter_ns: s.latest_sync_release_ns.unwrap_or(0),
+            measured_us: stream.latency_us.map(|l| l.max),
+            basis: "sync-latency",
+        };
     }
-    (
-        Some((p_max - period).max(0) as f64 * 1e-3 + observed_c_us),
-        "period",
-    )
+    let figures = s.grid.figures();
+    Observed {
+        jitter_ns: figures.map_or(0, |(_, release)| release),
+        measured_us: figures.map(|(response, _)| response as f64 * 1e-3),
+        basis: "grid",
+    }
 }

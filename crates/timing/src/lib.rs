@@ -2,7 +2,7 @@
 //!
 //! The crate owns the candump line parser ([`parse`]), the streaming analysis ([`Analyzer`]):
 //! per-identifier periods, the control cycle keyed by SYNC ([`cycle`]), bus load in the three
-//! stuffing modes of can-utils' `canbusload` ([`load`]), the worst-case response-time analysis
+//! stuffing modes of can-utils' `canbusload` ([`load`]), the releases a log shows ([`release`]), the worst-case response-time analysis
 //! of Davis, Burns, Bril and Lukkien ([`rta`]), and the [`TimingReport`] with its text and JSON
 //! forms.
 //!
@@ -23,6 +23,7 @@ pub mod analysis;
 pub mod cycle;
 pub mod load;
 pub mod parse;
+pub mod release;
 pub mod report;
 pub mod rta;
 pub mod stats;

@@ -103,6 +103,8 @@ pub struct IfaceReport {
     pub response_times: Vec<ResponseRow>,
     /// Σ C/T of the analysed messages.
     pub utilisation: Option<f64>,
+    /// Messages whose measured worst case exceeds their bound, one sentence each.
+    pub findings: Vec<String>,
     /// Exact-stuffing load per second `(s, fraction)`; for plots, not serialised.
     #[serde(skip)]
     pub load_series: Vec<(f64, f64)>,
@@ -144,16 +146,23 @@ pub struct ResponseRow {
     pub extended: bool,
     /// Period T (median observed period).
     pub period_us: f64,
-    /// Queuing jitter J (median period − shortest period of at least T/2).
+    /// Release jitter J: the latest release the log shows, after the cycle's SYNC for the
+    /// messages the cycle expects, after the grid slot for the others (SYNC included); seen
+    /// where a frame started on an idle bus.
     pub jitter_us: f64,
+    /// Whether the bound is within the deadline (`R ≤ D`; `schedulable` says the same).
+    pub within_deadline: bool,
+    /// Whether the measured worst case is within the bound (`None`: no bound or no
+    /// measurement).
+    pub measured_within_bound: Option<bool>,
     #[serde(flatten)]
     pub bound: Bound,
     /// Deadline D = T.
     pub deadline_us: f64,
     /// The measured worst case (see `measured_basis`).
     pub measured_us: Option<f64>,
-    /// `sync-latency`: largest SYNC → frame latency; `sync-grid`: SYNC peak-to-peak lateness
-    /// plus transmission; `period`: largest period excess over T plus transmission.
+    /// `sync-latency`: largest SYNC → frame latency; `grid`: latest end against the message's
+    /// own grid of period T, through the frame that started the earliest against it.
     pub measured_basis: &'static str,
 }
 
@@ -359,19 +368,24 @@ impl TimingReport {
             );
             let _ = writeln!(
                 out,
-                "  {:<8} {:>9} {:>8} {:>7} {:>8} {:>3} {:>9} {:>9} {:>9}  basis",
-                "id", "T", "J", "C", "B", "q", "bound R", "measured", "ok"
+                "  {:<8} {:>9} {:>8} {:>7} {:>8} {:>3} {:>9} {:>9} {:>10} {:>12}  basis",
+                "id", "T", "J", "C", "B", "q", "bound R", "measured", "R<=D", "measured<=R"
             );
             for row in &iface.response_times {
                 let b = &row.bound;
-                let ok = match (b.response_us, b.schedulable) {
+                let within_deadline = match (b.response_us, row.within_deadline) {
                     (None, _) => "unbounded",
                     (Some(_), true) => "yes",
                     (Some(_), false) => "MISS",
                 };
+                let within_bound = match row.measured_within_bound {
+                    None => "-",
+                    Some(true) => "yes",
+                    Some(false) => "EXCEEDED",
+                };
                 let _ = writeln!(
                     out,
-                    "  {:<8} {:>9.1} {:>8.1} {:>7.1} {:>8.1} {:>3} {:>9} {:>9} {:>9}  {}",
+                    "  {:<8} {:>9.1} {:>8.1} {:>7.1} {:>8.1} {:>3} {:>9} {:>9} {:>10} {:>12}  {}",
                     format_id(row.id, row.extended),
                     row.period_us,
                     row.jitter_us,
@@ -380,9 +394,18 @@ impl TimingReport {
                     b.instances,
                     opt(b.response_us, 1),
                     opt(row.measured_us, 1),
-                    ok,
+                    within_deadline,
+                    within_bound,
                     row.measured_basis
                 );
+            }
+            let _ = writeln!(
+                out,
+                "  J: latest release seen (a frame started on an idle bus) after the SYNC \
+                 (sync-latency) or the message's own grid slot (grid)"
+            );
+            for finding in &iface.findings {
+                let _ = writeln!(out, "  FINDING: {finding}");
             }
         }
     }

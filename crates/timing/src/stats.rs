@@ -178,30 +178,6 @@ impl Distribution {
         &self.histogram
     }
 
-    /// The largest recorded value not above `limit`, within the histogram's resolution.
-    pub fn max_at_most(&self, limit: i64) -> Option<i64> {
-        let limit = u64::try_from(limit).ok()?;
-        let mut best = None;
-        for v in self.histogram.iter_recorded() {
-            let value = self.histogram.highest_equivalent(v.value_iterated_to());
-            if value > limit {
-                break;
-            }
-            best = Some(value as i64);
-        }
-        best.map(|b| b.min(self.moments.max))
-    }
-
-    /// The smallest recorded value not below `limit`, within the histogram's resolution.
-    pub fn min_at_least(&self, limit: i64) -> Option<i64> {
-        let limit = u64::try_from(limit.max(0)).ok()?;
-        self.histogram
-            .iter_recorded()
-            .map(|v| self.histogram.lowest_equivalent(v.value_iterated_to()))
-            .find(|&v| v >= limit)
-            .map(|v| (v as i64).max(self.moments.min))
-    }
-
     /// Values recorded within `low..=high` (bucket resolution).
     pub fn count_between(&self, low: i64, high: i64) -> u64 {
         if high < 0 || high < low {
@@ -299,31 +275,6 @@ impl SignedDistribution {
         positive + negative
     }
 
-    /// The largest recorded value not above `limit`.
-    pub fn max_at_most(&self, limit: i64) -> Option<i64> {
-        if limit >= 0 {
-            if let Some(v) = self.positive.max_at_most(limit) {
-                return Some(v);
-            }
-        }
-        // Negative values ≤ limit: magnitudes ≥ max(−limit, 1); the largest value has the
-        // smallest such magnitude.
-        self.negative
-            .min_at_least(limit.saturating_neg().max(1))
-            .map(|m| -m)
-    }
-
-    /// The smallest recorded value not below `limit`.
-    pub fn min_at_least(&self, limit: i64) -> Option<i64> {
-        if limit < 0 {
-            // Negative values ≥ limit: magnitudes ≤ −limit; the smallest has the largest.
-            if let Some(m) = self.negative.max_at_most(limit.saturating_neg()) {
-                return Some(-m);
-            }
-        }
-        self.positive.min_at_least(limit.max(0))
-    }
-
     /// Summary figures shifted by `offset` (raw units) and scaled by `scale`.
     pub fn summary_shifted(&self, offset: i64, scale: f64) -> Option<DistributionSummary> {
         self.moments.summary(|q| self.quantile(q), offset, scale)
@@ -368,18 +319,6 @@ impl RelativeDistribution {
     pub fn count_between(&self, low: i64, high: i64) -> u64 {
         self.reference
             .map_or(0, |r| self.deviation.count_between(low - r, high - r))
-    }
-
-    /// The largest recorded value not above `limit`.
-    pub fn max_at_most(&self, limit: i64) -> Option<i64> {
-        let r = self.reference?;
-        self.deviation.max_at_most(limit - r).map(|d| d + r)
-    }
-
-    /// The smallest recorded value not below `limit`.
-    pub fn min_at_least(&self, limit: i64) -> Option<i64> {
-        let r = self.reference?;
-        self.deviation.min_at_least(limit - r).map(|d| d + r)
     }
 
     /// Summary figures scaled by `scale`.
@@ -527,17 +466,6 @@ mod test {
         assert_eq!((s.min, s.max), (0.0, 999.0));
     }
 
-    #[test]
-    fn max_at_most_finds_largest_below_limit() {
-        let mut d = Distribution::new();
-        for v in [10_000, 10_010, 9_990, 20_000] {
-            d.add(v);
-        }
-        let m = d.max_at_most(15_000).unwrap();
-        assert!((10_010..=10_020).contains(&m), "{m}");
-        assert_eq!(d.max_at_most(5_000), None);
-    }
-
     /// Periods of 10 ms ± a few µs: quantiles to the microsecond, where a plain 3-figure
     /// histogram of the values would be 4 µs coarse.
     #[test]
@@ -552,10 +480,6 @@ mod test {
         assert_eq!(d.quantile(1.0), Some(10_007_008));
         assert_eq!(d.quantile(0.0), Some(9_996_005));
         assert_eq!(d.count_between(9_998_000, 10_002_000), 5);
-        let below = d.max_at_most(10_001_500).unwrap();
-        assert!((below - 10_001_004).abs() <= 2, "{below}");
-        let above = d.min_at_least(9_999_000).unwrap();
-        assert!((above - 9_999_009).abs() <= 2, "{above}");
     }
 
     #[test]

@@ -349,7 +349,8 @@ fn json_has_the_figures() {
 /// Only periodic traffic enters the response-time analysis: a burst of SDO responses at boot
 /// (five frames 250 µs apart within a 1 s log) does not, the SYNC does. Its bound, by hand:
 /// C = (34 + 8 + 13 + ⌊41/4⌋) · 1 µs = 65 µs; no other analysed message, so B = 0 and no
-/// interference; J = 0; R = J + w + C = 0 + 0 + 65 = 65 µs.
+/// interference. The SYNCs end exactly on their 10 ms grid, but their counters take 0 to 2
+/// stuff bits, so they start up to 2 µs apart against it: J = 2 µs; R = J + w + C = 67 µs.
 #[test]
 fn response_times_cover_periodic_traffic_only() {
     let mut log = String::new();
@@ -378,10 +379,76 @@ fn response_times_cover_periodic_traffic_only() {
     let sync = &rows[0];
     assert_eq!(
         (sync.id, sync.period_us, sync.jitter_us),
-        (0x080, 10_000.0, 0.0)
+        (0x080, 10_000.0, 2.0)
     );
     assert_eq!(sync.bound.transmission_us, 65.0);
     assert_eq!(sync.bound.blocking_us, 0.0);
-    assert_eq!(sync.bound.response_us, Some(65.0));
+    assert_eq!(sync.bound.response_us, Some(67.0));
     assert!(sync.bound.schedulable);
+    assert_eq!(sync.measured_within_bound, Some(true));
+}
+
+/// A heartbeat held up by frames outside the periodic set: 0x701 every 100 ms on an idle bus,
+/// except once, when it comes right behind ten SDO responses and ends 1.28 ms later than on
+/// its grid. The SDO burst is not periodic, so the analysis does not know of it: the
+/// heartbeat's bound (SYNC's interference, its own transmission, no release jitter seen) is
+/// far below the measured worst case — a finding, in the text and in the JSON, while the
+/// bound's own verdict stays "within the deadline".
+#[test]
+fn a_bound_below_the_measured_worst_case_is_a_finding() {
+    let base = 1_700_000_000_000_000u64;
+    let mut frames: Vec<(u64, String)> = Vec::new();
+    for k in 0..100u64 {
+        frames.push((base + 2_000 + k * 10_000, "080#".to_owned()));
+    }
+    for k in 0..10u64 {
+        let slot = base + k * 100_000;
+        if k == 5 {
+            for j in 1..=10 {
+                frames.push((slot + 130 * j, "581#4317100064000000".to_owned()));
+            }
+            frames.push((slot + 1_340, "701#05".to_owned()));
+        } else {
+            frames.push((slot + 60, "701#05".to_owned()));
+        }
+    }
+    frames.sort();
+    let log: String = frames
+        .iter()
+        .map(|(t, f)| format!("({}.{:06}) vcan0 {f}\n", t / 1_000_000, t % 1_000_000))
+        .collect();
+    let mut analyzer = Analyzer::new(AnalysisConfig::default());
+    analyzer.push_bytes(log.as_bytes());
+    let r = analyzer.finish();
+    let iface = &r.interfaces[0];
+    let heartbeat = iface
+        .response_times
+        .iter()
+        .find(|row| row.id == 0x701)
+        .unwrap();
+    assert_eq!(heartbeat.measured_basis, "grid");
+    assert_eq!(heartbeat.jitter_us, 0.0);
+    let bound = heartbeat.bound.response_us.unwrap();
+    let measured = heartbeat.measured_us.unwrap();
+    assert!(bound < 200.0, "{heartbeat:?}");
+    // Its end 1280 µs late, plus its own transmission from the earliest start.
+    assert!((1_320.0..1_340.0).contains(&measured), "{heartbeat:?}");
+    assert!(heartbeat.within_deadline);
+    assert_eq!(heartbeat.measured_within_bound, Some(false));
+    let sync = iface
+        .response_times
+        .iter()
+        .find(|row| row.id == 0x080)
+        .unwrap();
+    assert_eq!(sync.measured_within_bound, Some(true));
+    assert_eq!(iface.findings.len(), 1, "{:?}", iface.findings);
+    assert!(iface.findings[0].starts_with("701: measured worst case"));
+    let text = r.to_text();
+    assert!(text.contains("EXCEEDED"), "{text}");
+    assert!(text.contains("FINDING: 701: measured worst case"), "{text}");
+    let json: serde_json::Value = serde_json::to_value(&r).unwrap();
+    assert_eq!(
+        json["interfaces"][0]["findings"].as_array().unwrap().len(),
+        1
+    );
 }
