@@ -4,7 +4,10 @@
 //! first bytes), streams it through [`timing::Analyzer`] and prints the report as text tables
 //! or `--json`; `--plot FILE` draws the latency histogram, the SYNC lateness over time and the
 //! bus load per second. `--max-latency`, `--max-jitter` and `--max-load` make it exit 1 when
-//! the log exceeds them (after printing the report), so scripts can gate on the result.
+//! the log exceeds them (after printing the report), so scripts can gate on the result. The
+//! response-time table gives two verdicts per message, the bound within the deadline and the
+//! measured worst case within the bound; a bound below a measured worst case is printed as a
+//! finding (and listed in the JSON's `findings`) without changing the exit status.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read};

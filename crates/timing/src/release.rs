@@ -9,8 +9,11 @@
 //!   period rounded to whole milliseconds (CiA 301's timers count milliseconds; below 1 ms, to
 //!   whole microseconds), its phase that of the frame that started the earliest against it:
 //!   that frame is taken as sent the moment it was released. A period outside ±25 % of the
-//!   grid's (a lost frame, a timer restarted by a reconfiguration) starts a new grid there.
-//!   The measured worst case is the latest end against the grid.
+//!   grid's (a lost frame, a timer restarted by a reconfiguration) starts a new grid there, as
+//!   does a shift of phase that [`SHIFT_FRAMES`] frames in a row share (a restarted timer:
+//!   measured against the old grid, one such restart reads as milliseconds of lateness of
+//!   every later frame, and against the previous frame as one long period). The measured
+//!   worst case is the latest end against the grid.
 //! * **On a trigger**: a message sent in reaction to a frame (a SYNC's PDOs, the command); the
 //!   release is counted from the trigger's end, and the measured worst case is the cycle's
 //!   latency, which [`crate::cycle`] measures.
@@ -67,6 +70,9 @@ struct Stretch {
     latest_idle_start: Option<i64>,
 }
 
+/// Frames in a row that must share a shifted phase before the grid follows them.
+pub const SHIFT_FRAMES: usize = 3;
+
 /// A stream's release grid and its frames' lateness against it.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Grid {
@@ -74,6 +80,11 @@ pub struct Grid {
     anchor_ns: u64,
     slot: u64,
     previous: Option<Sent>,
+    /// The lateness of the last frame on the grid's phase, ns.
+    settled_ns: i64,
+    /// Frames off the grid's phase by more than 1 % of the period, with their slots, held
+    /// until it is clear whether they were late or the timer restarted.
+    shifted: Vec<(Sent, u64)>,
     stretch: Option<Stretch>,
     worst_response_ns: Option<u64>,
     worst_release_ns: Option<u64>,
@@ -82,6 +93,11 @@ pub struct Grid {
 impl Grid {
     /// Takes a frame that ended at `end_ns`, `transmission_ns` on the wire, started on an idle
     /// bus or not.
+    ///
+    /// A frame off the grid's phase by more than 1 % of the period is late, unless
+    /// [`SHIFT_FRAMES`] frames in a row share the new phase: then the timer was restarted
+    /// (CiA 301 restarts a producer whose period is written) and a new grid starts at the
+    /// first of them. A period outside ±25 % of the grid's starts a new grid at once.
     pub fn frame(&mut self, end_ns: u64, transmission_ns: u64, idle: bool) {
         let sent = Sent {
             end_ns,
@@ -95,25 +111,69 @@ impl Grid {
         let on_grid = self.period_ns > 0
             && 4 * period >= 3 * self.period_ns
             && 4 * period <= 5 * self.period_ns;
-        if on_grid {
-            self.slot += 1;
-        } else {
+        if !on_grid {
+            self.flush_shifted();
             self.close();
             self.period_ns = grid_period_ns(period);
             if self.period_ns == 0 {
                 return;
             }
-            self.anchor_ns = previous.end_ns;
-            self.slot = 0;
-            self.add(previous);
+            self.restart(previous.end_ns);
+            self.add(previous, 0);
             self.slot = 1;
+            self.add(sent, 1);
+            return;
         }
-        self.add(sent);
+        self.slot += 1;
+        let slot = self.slot;
+        let tolerance = (self.period_ns / 100) as i64;
+        let late = self.late_end(sent, slot);
+        if (late - self.settled_ns).abs() <= tolerance {
+            self.flush_shifted();
+            self.add(sent, slot);
+            self.settled_ns = late;
+            return;
+        }
+        let with_shifted = self.shifted.first().is_some_and(|&(first, first_slot)| {
+            (late - self.late_end(first, first_slot)).abs() <= tolerance
+        });
+        if !with_shifted {
+            self.flush_shifted();
+        }
+        self.shifted.push((sent, slot));
+        if self.shifted.len() == SHIFT_FRAMES {
+            let shifted = std::mem::take(&mut self.shifted);
+            self.close();
+            self.restart(shifted[0].0.end_ns);
+            for (k, &(frame, _)) in shifted.iter().enumerate() {
+                self.slot = k as u64;
+                self.add(frame, self.slot);
+            }
+            self.settled_ns = self.late_end(sent, self.slot);
+        }
     }
 
-    fn add(&mut self, sent: Sent) {
-        let ideal = i128::from(self.anchor_ns) + i128::from(self.slot) * i128::from(self.period_ns);
-        let late_end = (i128::from(sent.end_ns) - ideal) as i64;
+    /// A new grid through a frame that ended at `anchor_ns`.
+    fn restart(&mut self, anchor_ns: u64) {
+        self.anchor_ns = anchor_ns;
+        self.slot = 0;
+        self.settled_ns = 0;
+    }
+
+    fn late_end(&self, sent: Sent, slot: u64) -> i64 {
+        let ideal = i128::from(self.anchor_ns) + i128::from(slot) * i128::from(self.period_ns);
+        (i128::from(sent.end_ns) - ideal) as i64
+    }
+
+    /// Counts the held frames as late frames of the grid.
+    fn flush_shifted(&mut self) {
+        for (frame, slot) in std::mem::take(&mut self.shifted) {
+            self.add(frame, slot);
+        }
+    }
+
+    fn add(&mut self, sent: Sent, slot: u64) {
+        let late_end = self.late_end(sent, slot);
         let late_start = late_end - sent.transmission_ns as i64;
         let stretch = self.stretch.get_or_insert(Stretch {
             earliest_start: late_start,
@@ -148,6 +208,7 @@ impl Grid {
     /// `None` before two frames.
     pub fn figures(&self) -> Option<(u64, u64)> {
         let mut grid = self.clone();
+        grid.flush_shifted();
         grid.close();
         grid.worst_response_ns.zip(grid.worst_release_ns)
     }
@@ -190,6 +251,28 @@ mod test {
             grid.frame(28 * MS + k * 100 * MS, 65_000, true);
         }
         assert_eq!(grid.figures(), Some((65_000, 0)));
+    }
+
+    /// A timer restarted 2.4 ms after a heartbeat (its period written): every later frame is
+    /// 2.4 ms off the old grid. That is a new grid, not 2.4 ms of lateness; two frames in a
+    /// row 2.4 ms late and then one on time are late frames.
+    #[test]
+    fn a_phase_shift_that_persists_is_a_restart() {
+        let mut grid = Grid::default();
+        for k in 0..4 {
+            grid.frame(k * 100 * MS, 65_000, true);
+        }
+        for k in 4..10 {
+            grid.frame(k * 100 * MS + 2_400_000, 65_000, true);
+        }
+        assert_eq!(grid.figures(), Some((65_000, 0)));
+
+        let mut grid = Grid::default();
+        let late = [0, 0, 0, 2_400_000, 2_400_000, 0, 0];
+        for (k, &l) in late.iter().enumerate() {
+            grid.frame(k as u64 * 100 * MS + l, 65_000, false);
+        }
+        assert_eq!(grid.figures(), Some((2_465_000, 0)));
     }
 
     #[test]
