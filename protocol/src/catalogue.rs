@@ -265,6 +265,9 @@ impl Default for Scaling {
     }
 }
 
+/// How far each rig block moves the slaves' node IDs (see [`Catalogue::rig_block`]).
+pub const RIG_BLOCK_STRIDE: u8 = 3;
+
 /// The whole message catalogue: nodes, COB-IDs, PDO mappings, timing and scaling.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -401,6 +404,13 @@ pub enum CatalogueError {
     ZeroSyncPeriod,
     /// A non-positive or non-finite scale factor.
     Scale(&'static str),
+    /// Rig block `block` would take a node ID outside 1..=127 or a SYNC COB-ID below 0x001.
+    RigBlock {
+        /// The block asked for.
+        block: u8,
+        /// The role whose node ID (or the SYNC, whose COB-ID) leaves its range.
+        role: &'static str,
+    },
 }
 
 impl fmt::Display for CatalogueError {
@@ -434,6 +444,11 @@ impl fmt::Display for CatalogueError {
             CatalogueError::Scale(name) => {
                 write!(f, "catalogue.scaling.{name}: must be finite and > 0")
             }
+            CatalogueError::RigBlock { block, role } => write!(
+                f,
+                "rig block {block}: the {role} leaves its range (node IDs 1..=127, SYNC COB-ID \
+                 from 0x001): expected fewer rigs on the bus"
+            ),
         }
     }
 }
@@ -493,6 +508,90 @@ impl Catalogue {
             counts_per_revolution: 4096,
         };
         c
+    }
+
+    /// The catalogue of rig block `block` when several rigs share one bus; block 0 is this
+    /// catalogue itself.
+    ///
+    /// Block `k` moves the three slaves' node IDs up by [`RIG_BLOCK_STRIDE`]`·k` (the PDOs of
+    /// the predefined connection set follow them, and a PDO with its own COB-ID moves by as
+    /// much), the master's node ID down by `k` and the SYNC COB-ID down by `k`. On the wire
+    /// this orders the rigs on purpose: every rig's SYNC (0x080, 0x07F, ...) beats every
+    /// other message, so all loops sample at once; in each PDO band (TPDO1 0x18x, RPDO1 0x20x,
+    /// TPDO2 0x28x) a lower block wins, so the encoders of every rig go before any command and
+    /// the commands before the drives' position TPDOs. SYNC COB-IDs below 0x080 lie outside
+    /// CiA 301's predefined connection set, which assigns none there. With the default node
+    /// IDs (1, 2, 3 and 127) 31 blocks fit (slaves up to 93, masters down to 97).
+    ///
+    /// # Errors
+    /// [`CatalogueError::RigBlock`] when a node ID or the SYNC COB-ID leaves its range; the
+    /// caller validates the result (duplicates with other blocks included).
+    pub fn rig_block(&self, block: u8) -> Result<Catalogue, CatalogueError> {
+        let up = u16::from(block) * u16::from(RIG_BLOCK_STRIDE);
+        let down = u16::from(block);
+        let moved = |node: NodeId, role, upwards: bool| {
+            let raw = u16::from(node.get());
+            let raw = if upwards {
+                Some(raw + up)
+            } else {
+                raw.checked_sub(down)
+            };
+            raw.and_then(|raw| u8::try_from(raw).ok())
+                .and_then(NodeId::new)
+                .ok_or(CatalogueError::RigBlock { block, role })
+        };
+        let mut c = *self;
+        c.nodes.drive = moved(self.nodes.drive, "drive", true)?;
+        c.nodes.cart_encoder = moved(self.nodes.cart_encoder, "cart encoder", true)?;
+        c.nodes.pendulum_encoder = moved(self.nodes.pendulum_encoder, "pendulum encoder", true)?;
+        c.nodes.master = moved(self.nodes.master, "master", false)?;
+        c.sync.cob_id = self
+            .sync
+            .cob_id
+            .raw()
+            .checked_sub(down)
+            .filter(|&raw| raw > 0)
+            .and_then(CobId::new)
+            .ok_or(CatalogueError::RigBlock {
+                block,
+                role: "SYNC",
+            })?;
+        for pdo in [
+            &mut c.drive_tpdo1,
+            &mut c.drive_tpdo2,
+            &mut c.drive_rpdo1,
+            &mut c.cart_encoder_tpdo1,
+            &mut c.pendulum_encoder_tpdo1,
+        ] {
+            if let Some(cob) = pdo.cob_id {
+                pdo.cob_id = Some(
+                    CobId::new(cob.raw() + up)
+                        .ok_or(CatalogueError::RigBlock { block, role: "PDO" })?,
+                );
+            }
+        }
+        Ok(c)
+    }
+
+    /// Every COB-ID this catalogue's rig sends on: NMT, SYNC, the PDOs, and each node's EMCY,
+    /// SDO pair and heartbeat; for checking that rigs sharing a bus stay apart.
+    pub fn cob_ids_in_use(&self) -> impl Iterator<Item = CobId> + '_ {
+        let n = self.nodes;
+        let per_node = [n.drive, n.cart_encoder, n.pendulum_encoder, n.master]
+            .into_iter()
+            .flat_map(|node| {
+                [
+                    CobId::emcy(node),
+                    CobId::sdo_tx(node),
+                    CobId::sdo_rx(node),
+                    CobId::heartbeat(node),
+                ]
+            });
+        self.fixed_cob_ids()
+            .into_iter()
+            .map(|(cob, _)| cob)
+            .filter(|&cob| cob != CobId::NMT)
+            .chain(per_node)
     }
 
     /// The COB-ID of the drive TPDO1.
@@ -1379,5 +1478,64 @@ mod test {
             let _ = Catalogue::default().classify(&frame(id, &data));
             let _ = Catalogue::rotary().classify(&frame(id, &data));
         }
+    }
+
+    #[test]
+    fn rig_block_zero_is_the_catalogue_itself() {
+        assert_eq!(Catalogue::default().rig_block(0), Ok(Catalogue::default()));
+    }
+
+    /// Block 1 of the default catalogue: slaves 4, 5, 6, master 126, SYNC 0x07F; the PDOs of
+    /// the predefined connection set follow the nodes, a PDO with its own COB-ID moves by 3.
+    #[test]
+    fn rig_block_moves_nodes_and_cob_ids() {
+        let mut base = Catalogue::default();
+        base.drive_tpdo2.cob_id = CobId::new(0x290);
+        let c = base.rig_block(1).unwrap();
+        let raw = |n: NodeId| n.get();
+        assert_eq!(
+            (
+                raw(c.nodes.drive),
+                raw(c.nodes.cart_encoder),
+                raw(c.nodes.pendulum_encoder),
+                raw(c.nodes.master)
+            ),
+            (4, 5, 6, 126)
+        );
+        assert_eq!(c.sync.cob_id.raw(), 0x07F);
+        assert_eq!(c.drive_tpdo1_cob_id().raw(), 0x184);
+        assert_eq!(c.cart_encoder_tpdo1_cob_id().raw(), 0x185);
+        assert_eq!(c.pendulum_encoder_tpdo1_cob_id().raw(), 0x186);
+        assert_eq!(c.drive_rpdo1_cob_id().raw(), 0x204);
+        assert_eq!(c.drive_tpdo2_cob_id().raw(), 0x293);
+        assert_eq!(c.validate(), Ok(()));
+    }
+
+    /// 31 blocks of the default catalogue share a bus without a shared COB-ID; the 32nd block's
+    /// master (127 − 31 = 96) is its own pendulum encoder (31·3 + 3 = 96); block 128 would put
+    /// the drive at 385.
+    #[test]
+    fn thirty_one_rig_blocks_fit() {
+        let base = Catalogue::default();
+        let mut seen = std::collections::HashSet::new();
+        for block in 0..31 {
+            let c = base.rig_block(block).unwrap();
+            assert_eq!(c.validate(), Ok(()), "block {block}");
+            for cob in c.cob_ids_in_use() {
+                assert!(seen.insert(cob), "block {block}: {cob} twice");
+            }
+        }
+        let last = base.rig_block(31).unwrap();
+        assert_eq!(
+            last.validate(),
+            Err(CatalogueError::DuplicateNodeId(NodeId::new(96).unwrap()))
+        );
+        assert_eq!(
+            base.rig_block(128),
+            Err(CatalogueError::RigBlock {
+                block: 128,
+                role: "drive"
+            })
+        );
     }
 }

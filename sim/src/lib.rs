@@ -12,6 +12,7 @@
 
 pub mod cli;
 pub mod plot;
+pub mod rigs;
 pub mod study;
 pub mod summary;
 
@@ -301,7 +302,7 @@ pub async fn run_async(
 /// An emulator process on ports called `name` of the two buses, until `stop`. The drive
 /// attaches to the hub as a freshly powered-on plant (a restart replaces the plant the
 /// encoders sample); the encoders sample through the hub.
-fn emulator(
+pub(crate) fn emulator(
     who: Emulator,
     config: rig::Config,
     (control, plant_link, hub): (&SimBus, &SimBus, &SamplingHub),
@@ -333,7 +334,7 @@ fn emulator(
 }
 
 /// Wait (1 s at most) for an emulator task to end after the stop signal.
-async fn finish<T, E: std::fmt::Display>(
+pub(crate) async fn finish<T, E: std::fmt::Display>(
     node: &'static str,
     task: tokio::task::JoinHandle<Result<T, E>>,
     killed: bool,
@@ -349,7 +350,7 @@ async fn finish<T, E: std::fmt::Display>(
 }
 
 /// The figures of merit from the true plant state at each balancing cycle.
-fn summarize_truth(
+pub(crate) fn summarize_truth(
     rows: &[Row],
     truth: &[(Timestamp, PlantState)],
     t0: Option<Duration>,

@@ -46,6 +46,10 @@ pub(super) struct Setup {
     /// The drive's configuration, run again after it rebooted.
     drive_configuration: Configure,
     ids: Ids,
+    /// The COB-ID the SYNC goes out on (the catalogue's).
+    sync_cob_id: protocol::id::CobId,
+    /// SYNCs on whole multiples of the period of the node's clock.
+    sync_on_clock_grid: bool,
 }
 
 impl Setup {
@@ -96,6 +100,8 @@ impl Setup {
             position_from_drive,
             drive_configuration,
             ids,
+            sync_cob_id: config.catalogue.sync.cob_id,
+            sync_on_clock_grid: timing.sync_on_clock_grid,
         }
     }
 }
@@ -143,9 +149,19 @@ pub(super) struct Run {
 impl Run {
     /// The nodes were started at `t`.
     pub(super) fn start(t: Duration, s: Setup) -> Run {
+        let first_sync = t + s.period;
+        let first_sync = match (s.sync_on_clock_grid, s.period.as_nanos()) {
+            (true, period) if period > 0 => {
+                let half = period / 2;
+                let at =
+                    (first_sync.as_nanos().saturating_sub(half)).div_ceil(period) * period + half;
+                Duration::from_nanos(u64::try_from(at).unwrap_or(u64::MAX))
+            }
+            _ => first_sync,
+        };
         Run {
             stop: Stop::new(s.linger_cycles),
-            next_sync: t + s.period,
+            next_sync: first_sync,
             sync_counter: 0,
             sync_sent_at: t,
             cycles: 0,
@@ -453,7 +469,7 @@ impl Run {
             SyncRepr {
                 counter: Some(self.sync_counter),
             }
-            .to_frame(),
+            .to_frame_on(self.s.sync_cob_id),
         );
         self.sync_sent_at = t;
         self.cycles += 1;

@@ -106,6 +106,11 @@ pub struct TimingConfig {
     /// How long the controller gives the drive, once the nodes are started, to reach operation
     /// enabled, in ms; then it quick-stops the drive and ends the run.
     pub enable_timeout_ms: u32,
+    /// Put the SYNC grid half a period off the whole multiples of Ts of the controller's clock
+    /// instead of one period after the loop starts: controllers that share a clock (several
+    /// rigs on one simulated bus) then all sample at the same instants, and the heartbeat
+    /// timers, which start with the nodes on a whole multiple, fire between the SYNC bursts.
+    pub sync_on_clock_grid: bool,
 }
 
 impl Default for TimingConfig {
@@ -118,6 +123,7 @@ impl Default for TimingConfig {
             boot_timeout_ms: 5000,
             sdo_timeout_ms: 200,
             enable_timeout_ms: 5000,
+            sync_on_clock_grid: false,
         }
     }
 }

@@ -80,6 +80,10 @@ pub struct Args {
     /// Skip the plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Run N complete rigs on the one control bus, rig k with the catalogue's rig block k
+    /// (rig 0 is the configured rig); prints each rig's deadline verdict and worst latencies.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub rigs: usize,
 }
 
 fn parse_pair(s: &str, sep: char, what: &str) -> Result<(f64, f64), Failure> {
@@ -195,6 +199,9 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
 pub fn run(args: Args) -> Result<ExitCode, Failure> {
     let mut config = load_config(args.config.as_deref())?;
     apply(&args, &mut config)?;
+    if args.rigs != 1 {
+        return run_rigs(&args, &config);
+    }
     let outcome = sim::run(
         &config,
         &SimOptions {
@@ -318,6 +325,107 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         );
     }
     Ok(if outcome.stop.is_fault() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// `controller sim --rigs N`: the rigs on one bus, the candump log of the bus, a table of the
+/// rigs (or `--json`), `summary.json`. Exit 1 if any rig stopped for a fault or missed a
+/// deadline.
+fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
+    let outcome = crate::rigs::run(config, args.rigs).map_err(|e| match e {
+        sim::SimError::Plan(e) => Failure::usage(e),
+        e @ sim::SimError::Node { node: "rigs", .. } => Failure::usage(e),
+        other => Failure::runtime(other),
+    })?;
+    fs::create_dir_all(&args.out)
+        .with_context(|| format!("--out {}", args.out.display()))
+        .map_err(Failure::runtime)?;
+    let candump_path = args
+        .candump
+        .clone()
+        .unwrap_or_else(|| args.out.join("control.log"));
+    let written = (|| -> io::Result<()> {
+        let file = fs::File::create(&candump_path)?;
+        let mut log = CandumpWriter::new(BufWriter::new(file), outcome.control_bus.clone());
+        for r in outcome.control_frames.iter().filter(|r| !r.corrupted) {
+            log.write_frame(r.timestamp, &r.frame)?;
+        }
+        log.flush()
+    })();
+    written
+        .with_context(|| format!("--candump {}", candump_path.display()))
+        .map_err(Failure::runtime)?;
+    let json = serde_json::json!({
+        "rigs": outcome.rigs,
+        "bus_load": outcome.bus_load,
+        "bitrate": config.bus.bitrate,
+        "sample_period_s": config.timing.sample_period_s,
+    });
+    let summary = args.out.join("summary.json");
+    fs::write(&summary, format!("{json:#}\n"))
+        .with_context(|| format!("{}", summary.display()))
+        .map_err(Failure::runtime)?;
+    if args.json {
+        println!("{json:#}");
+    } else {
+        println!(
+            "controller sim --rigs {}: one bus at {} bit/s, Ts = {} ms, bus load {:.1} %",
+            outcome.rigs.len(),
+            config.bus.bitrate,
+            config.timing.sample_period_s * 1e3,
+            outcome.bus_load * 100.0
+        );
+        println!(
+            "  {:>3} {:>5} {:>6} {:>16} {:>7} {:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "rig",
+            "SYNC",
+            "master",
+            "stop",
+            "cycles",
+            "missed",
+            "deadline",
+            "SYNC jit",
+            "encoder",
+            "command",
+            "drive",
+            "max |θ|°"
+        );
+        let us = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.0}"));
+        for r in &outcome.rigs {
+            println!(
+                "  {:>3} {:>5} {:>6} {:>16} {:>7} {:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9.3}",
+                r.rig,
+                format!("{:03X}", r.sync_id),
+                r.master,
+                r.stop,
+                r.timing.cycles,
+                r.timing.missed_cycles,
+                if r.timing.deadline_met() {
+                    "met"
+                } else {
+                    "MISSED"
+                },
+                us(r.timing.sync_jitter_us),
+                us(r.timing.encoder_us),
+                us(r.timing.command_us),
+                us(r.timing.drive_tpdo_us),
+                r.summary.max_abs_angle_deg
+            );
+        }
+        println!(
+            "  latencies: worst SYNC → end of frame in µs; wrote {}, {}",
+            candump_path.display(),
+            summary.display()
+        );
+    }
+    let failed = outcome
+        .rigs
+        .iter()
+        .any(|r| r.fault || !r.timing.deadline_met());
+    Ok(if failed {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
