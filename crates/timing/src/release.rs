@@ -9,7 +9,9 @@
 //!   period rounded to whole milliseconds (CiA 301's timers count milliseconds; below 1 ms, to
 //!   whole microseconds), its phase that of the frame that started the earliest against it:
 //!   that frame is taken as sent the moment it was released. A period outside ±25 % of the
-//!   grid's (a lost frame, a timer restarted by a reconfiguration) starts a new grid there, as
+//!   grid's (a lost frame, a timer restarted by a reconfiguration) ends the grid, and a new one
+//!   starts once [`SHIFT_FRAMES`] periods in a row agree within 1 % (frames before that are on
+//!   no grid and not counted), as
 //!   does a shift of phase that [`SHIFT_FRAMES`] frames in a row share (a restarted timer:
 //!   measured against the old grid, one such restart reads as milliseconds of lateness of
 //!   every later frame, and against the previous frame as one long period). The measured
@@ -85,6 +87,10 @@ pub struct Grid {
     /// Frames off the grid's phase by more than 1 % of the period, with their slots, held
     /// until it is clear whether they were late or the timer restarted.
     shifted: Vec<(Sent, u64)>,
+    /// Periods in a row off the grid's by more than 1 %.
+    odd_periods: usize,
+    /// Without a grid: the last frames, their periods within 1 % of each other.
+    pending: Vec<Sent>,
     stretch: Option<Stretch>,
     worst_response_ns: Option<u64>,
     worst_release_ns: Option<u64>,
@@ -97,31 +103,36 @@ impl Grid {
     /// A frame off the grid's phase by more than 1 % of the period is late, unless
     /// [`SHIFT_FRAMES`] frames in a row share the new phase: then the timer was restarted
     /// (CiA 301 restarts a producer whose period is written) and a new grid starts at the
-    /// first of them. A period outside ±25 % of the grid's starts a new grid at once.
+    /// first of them. A period outside ±25 % of the grid's, or [`SHIFT_FRAMES`] periods in a
+    /// row off it by more than 1 %, end the grid; a new one starts once as many periods agree.
     pub fn frame(&mut self, end_ns: u64, transmission_ns: u64, idle: bool) {
         let sent = Sent {
             end_ns,
             transmission_ns,
             idle,
         };
+        if self.period_ns == 0 {
+            self.lock(sent);
+            return;
+        }
         let Some(previous) = self.previous.replace(sent) else {
             return;
         };
         let period = end_ns.saturating_sub(previous.end_ns);
-        let on_grid = self.period_ns > 0
-            && 4 * period >= 3 * self.period_ns
-            && 4 * period <= 5 * self.period_ns;
+        let odd = period.abs_diff(self.period_ns) > self.period_ns / 100;
+        self.odd_periods = if odd { self.odd_periods + 1 } else { 0 };
+        // Periods off the grid's in a row are not a late frame (late, then early) but a timer
+        // of another period.
+        let on_grid = 4 * period >= 3 * self.period_ns
+            && 4 * period <= 5 * self.period_ns
+            && self.odd_periods < SHIFT_FRAMES;
         if !on_grid {
             self.flush_shifted();
             self.close();
-            self.period_ns = grid_period_ns(period);
-            if self.period_ns == 0 {
-                return;
-            }
-            self.restart(previous.end_ns);
-            self.add(previous, 0);
-            self.slot = 1;
-            self.add(sent, 1);
+            self.period_ns = 0;
+            self.odd_periods = 0;
+            self.pending.clear();
+            self.lock(sent);
             return;
         }
         self.slot += 1;
@@ -151,6 +162,39 @@ impl Grid {
             }
             self.settled_ns = self.late_end(sent, self.slot);
         }
+    }
+
+    /// Without a grid: a new one once [`SHIFT_FRAMES`] periods in a row agree within 1 %,
+    /// through the first of their frames.
+    fn lock(&mut self, sent: Sent) {
+        if let [first, second, ..] = self.pending[..] {
+            let reference = second.end_ns.saturating_sub(first.end_ns);
+            let period = sent
+                .end_ns
+                .saturating_sub(self.pending[self.pending.len() - 1].end_ns);
+            if period.abs_diff(reference) > reference / 100 {
+                let last = self.pending[self.pending.len() - 1];
+                self.pending.clear();
+                self.pending.push(last);
+            }
+        }
+        self.pending.push(sent);
+        if self.pending.len() <= SHIFT_FRAMES {
+            return;
+        }
+        let pending = std::mem::take(&mut self.pending);
+        let period = grid_period_ns(pending[1].end_ns.saturating_sub(pending[0].end_ns));
+        if period == 0 {
+            return;
+        }
+        self.period_ns = period;
+        self.restart(pending[0].end_ns);
+        for (k, &frame) in pending.iter().enumerate() {
+            self.add(frame, k as u64);
+        }
+        self.slot = (pending.len() - 1) as u64;
+        self.settled_ns = self.late_end(sent, self.slot);
+        self.previous = Some(sent);
     }
 
     /// A new grid through a frame that ended at `anchor_ns`.
@@ -228,13 +272,13 @@ mod test {
         assert_eq!(grid_period_ns(0), 0);
     }
 
-    /// Heartbeats 100 ms apart, 65 µs each, the fourth 1.2 ms late behind other frames (not
-    /// idle), the sixth 300 µs late on an idle bus: the worst response is 1.2 ms + 65 µs, the
+    /// Heartbeats 100 ms apart, 65 µs each, the sixth 1.2 ms late behind other frames (not
+    /// idle), the eighth 300 µs late on an idle bus: the worst response is 1.2 ms + 65 µs, the
     /// latest release seen 300 µs. A late frame does not move the grid: the next is on time.
     #[test]
     fn lateness_against_the_grid_not_the_previous_frame() {
         let mut grid = Grid::default();
-        let late = [0, 0, 0, 1_200_000, 0, 300_000, 0];
+        let late = [0, 0, 0, 0, 0, 1_200_000, 0, 300_000, 0];
         for (k, &l) in late.iter().enumerate() {
             grid.frame(5 * MS + k as u64 * 100 * MS + l, 65_000, l != 1_200_000);
         }
@@ -259,20 +303,32 @@ mod test {
     #[test]
     fn a_phase_shift_that_persists_is_a_restart() {
         let mut grid = Grid::default();
-        for k in 0..4 {
+        for k in 0..6 {
             grid.frame(k * 100 * MS, 65_000, true);
         }
-        for k in 4..10 {
+        for k in 6..12 {
             grid.frame(k * 100 * MS + 2_400_000, 65_000, true);
         }
         assert_eq!(grid.figures(), Some((65_000, 0)));
 
         let mut grid = Grid::default();
-        let late = [0, 0, 0, 2_400_000, 2_400_000, 0, 0];
+        let late = [0, 0, 0, 0, 0, 2_400_000, 2_400_000, 0, 0];
         for (k, &l) in late.iter().enumerate() {
             grid.frame(k as u64 * 100 * MS + l, 65_000, false);
         }
         assert_eq!(grid.figures(), Some((2_465_000, 0)));
+    }
+
+    /// A first period of 7.6 ms (a PDO sent at NMT start, before its SYNCs), then 10 ms: the
+    /// grid's period is the 10 ms after the odd one, not 8 ms with 2 ms of lateness a frame.
+    #[test]
+    fn an_odd_first_period_does_not_set_the_grid() {
+        let mut grid = Grid::default();
+        grid.frame(0, 100_000, true);
+        for k in 0..50 {
+            grid.frame(7_600_000 + k * 10 * MS, 100_000, true);
+        }
+        assert_eq!(grid.figures(), Some((100_000, 0)));
     }
 
     #[test]
