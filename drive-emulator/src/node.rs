@@ -383,7 +383,7 @@ impl DriveNode {
         } else {
             let limit = self.unit_u32(od::MAX_PROFILE_VELOCITY.var());
             let target = od.get_f64(od::TARGET_VELOCITY.var()).unwrap_or(0.0)
-                * self.setup.velocity_per_unit();
+                * self.setup.catalogue.scaling.drive_target_per_unit;
             target.clamp(-limit, limit)
         }
     }

@@ -95,11 +95,8 @@ pub fn write_outcome(
         )));
     }
     let ts = config.timing.sample_period_s;
-    let gravity = match config.plant.kind {
-        rig::PlantKind::Cart => config.plant.cart.gravity_m_s2,
-        rig::PlantKind::Rotary => config.plant.rotary.physical().gravity_m_s2,
-    };
-    let id = analyse(rows, ts, gravity)
+    let spec = outcome::experiment_spec(config);
+    let id = analyse(rows, &spec, &outcome::mechanism(config))
         .map_err(|e| Failure::runtime(anyhow::anyhow!("identify: {e}")))?;
     let conclusion = outcome::conclude(config, &id);
     std::fs::create_dir_all(out)
@@ -224,10 +221,13 @@ fn servo_panels(config: &rig::Config, rows: &[Row], id: &Identified) -> Vec<Pane
     let servo = stage_rows(rows, Stage::Servo);
     let command: Vec<f64> = servo.iter().map(|(_, r)| r.command).collect();
     let position: Vec<f64> = servo.iter().map(|(_, r)| r.position).collect();
+    let angle: Vec<f64> = servo.iter().map(|(_, r)| r.angle).collect();
     let record = ServoRecord {
         sample_period_s: ts,
+        max_time_constant_s: outcome::experiment_spec(config).max_time_constant_s(),
         command: &command,
         position: &position,
+        reaction: id.rotary.map(|_| angle.as_slice()),
     };
     // The fit again: its initial state, and its prediction in the sensor's own sign.
     let predicted = fit::fit_servo(&record)

@@ -58,8 +58,14 @@ pub enum FitError {
 #[derive(Debug, Clone, Copy)]
 pub struct ServoRecord<'a> {
     pub sample_period_s: f64,
+    /// The largest time constant the fit searches, in s.
+    pub max_time_constant_s: f64,
     pub command: &'a [f64],
     pub position: &'a [f64],
+    /// The pendulum's angle at the same samples, when its reaction moves the position (the
+    /// rotary arm, `a·θ̈ + b·β̈ = e·V − F·θ̇`): the model gets `h·(β − L_T[β])`, L_T the servo's
+    /// own first-order lag, h (= −b/a in the model's signs) fitted with the others.
+    pub reaction: Option<&'a [f64]>,
 }
 
 /// A first-order servo with dead time: `T·v̇ + v = K·u(t − d) + b`, `ẋ = v`.
@@ -73,6 +79,8 @@ pub struct ServoFit {
     pub bias: Estimate,
     /// d, in s.
     pub dead_time_s: Estimate,
+    /// h, the pendulum's reaction on the position per radian (with a `reaction` record).
+    pub reaction: Option<Estimate>,
     /// RMS of the position residual.
     pub residual_rms: f64,
     pub samples: usize,
@@ -82,14 +90,9 @@ impl ServoFit {
     /// The model's position at every sample of `record`, from the fitted initial state.
     pub fn predict(&self, record: &ServoRecord, initial: (f64, f64)) -> Vec<f64> {
         let basis = servo_basis(record, self.time_constant_s.value, self.dead_time_s.value);
-        (0..record.position.len())
-            .map(|j| {
-                self.gain.value * basis[0][j]
-                    + self.bias.value * basis[1][j]
-                    + initial.0
-                    + initial.1 * basis[3][j]
-            })
-            .collect()
+        let mut theta = vec![self.gain.value, self.bias.value, initial.0, initial.1];
+        theta.extend(self.reaction.map(|h| h.value));
+        combine(&basis, &theta)
     }
 }
 
@@ -108,13 +111,26 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
             need: SERVO_MIN_SAMPLES,
         });
     }
+    if let Some(angle) = record.reaction {
+        if angle.len() < n {
+            return Err(FitError::TooShort {
+                got: angle.len(),
+                need: n,
+            });
+        }
+    }
     let record = ServoRecord {
         sample_period_s: record.sample_period_s,
+        max_time_constant_s: record.max_time_constant_s,
         command: &record.command[..n],
         position: &record.position[..n],
+        reaction: record.reaction.map(|a| &a[..n]),
     };
     check_finite(record.command)?;
     check_finite(record.position)?;
+    if let Some(angle) = record.reaction {
+        check_finite(angle)?;
+    }
     let (lo, hi) = min_max(record.command);
     if hi - lo <= 0.0 {
         return Err(FitError::NoExcitation);
@@ -128,36 +144,37 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
     }
     let ts = record.sample_period_s;
     let cost = |t: f64, d: f64| servo_linear(&record, t, d).map(|(_, rss)| rss);
-    // T from a tenth of a sample to 2 s, log-spaced; d from 0 to 3 samples.
+    // T from a tenth of a sample to the record's largest, log-spaced; d from 0 to 3 samples.
+    let log_range = ((ts / 10.0).ln(), record.max_time_constant_s.max(ts).ln());
+    let dead_range = (0.0, 3.0 * ts);
     let (mut t, mut d) = grid_search(
         |lt, d| cost(lt.exp(), d),
-        ((ts / 10.0).ln(), 2.0f64.ln()),
-        (0.0, 3.0 * ts),
+        log_range,
+        dead_range,
         (25, 13),
         6,
     )
     .ok_or(FitError::Degenerate)?;
+    // The grid can settle beside a long valley where T and d trade off (the rotary arm's slow
+    // lag): a compass search from its best point walks along it.
+    (t, d) = polish(
+        |lt, d| cost(lt.exp(), d),
+        (t, d),
+        (1e-3, ts * 1e-2),
+        dead_range,
+    );
     t = t.exp();
     d = d.max(0.0);
     let (theta, rss) = servo_linear(&record, t, d).ok_or(FitError::Degenerate)?;
     let residuals = |p: &[f64]| -> Vec<f64> {
         let basis = servo_basis(&record, p[0], p[1]);
-        (0..n)
-            .map(|j| {
-                record.position[j]
-                    - (p[2] * basis[0][j] + p[3] * basis[1][j] + p[4] + p[5] * basis[3][j])
-            })
-            .collect()
+        let model = combine(&basis, &p[2..]);
+        (0..n).map(|j| record.position[j] - model[j]).collect()
     };
-    let params = [t, d, theta[0], theta[1], theta[2], theta[3]];
-    let steps = [
-        t * 1e-4,
-        ts * 1e-4,
-        theta[0].abs().max(1e-9) * 1e-4,
-        1e-7,
-        1e-7,
-        1e-7,
-    ];
+    let mut params = vec![t, d];
+    params.extend(&theta);
+    let mut steps = vec![t * 1e-4, ts * 1e-4, theta[0].abs().max(1e-9) * 1e-4];
+    steps.resize(params.len(), 1e-7);
     let sigma = standard_deviations(&residuals, &params, &steps, rss, n)?;
     let fit = ServoFit {
         time_constant_s: Estimate {
@@ -176,15 +193,33 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
             value: theta[1],
             sigma: sigma[3],
         },
+        reaction: record.reaction.map(|_| Estimate {
+            value: theta[4],
+            sigma: sigma[6],
+        }),
         residual_rms: (rss / n as f64).sqrt(),
         samples: n,
     };
     Ok((fit, (theta[2], theta[3])))
 }
 
-/// The four basis responses of the servo model at the samples: to the command (gain 1), to a
-/// constant input of 1 (bias), to the initial position (1) and to the initial velocity.
-fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> [Vec<f64>; 4] {
+/// `Σ θᵢ·basisᵢ` at every sample.
+fn combine(basis: &[Vec<f64>], theta: &[f64]) -> Vec<f64> {
+    let n = basis.first().map_or(0, Vec::len);
+    (0..n)
+        .map(|j| {
+            basis
+                .iter()
+                .zip(theta)
+                .fold(0.0, |sum, (column, th)| sum + th * column[j])
+        })
+        .collect()
+}
+
+/// The basis responses of the servo model at the samples: to the command (gain 1), to a
+/// constant input of 1 (bias), to the initial position (1), to the initial velocity, and with
+/// a reaction record to the pendulum's angle.
+fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> Vec<Vec<f64>> {
     let n = record.position.len();
     let ts = record.sample_period_s;
     let whole = (d / ts).floor();
@@ -212,6 +247,21 @@ fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> [Vec<f64>; 4] {
             (x, v) = lag.step(x, v, w);
             (xb, vb) = lag.step(xb, vb, 1.0);
         }
+    }
+    let mut out = Vec::from(out);
+    if let Some(angle) = record.reaction {
+        // β − L_T[β], the lag started at rest on the first sample (β held over each sample).
+        let mut lagged = angle[0];
+        out.push(
+            angle
+                .iter()
+                .map(|&b| {
+                    let high = b - lagged;
+                    lagged = b + (lagged - b) * whole_sample;
+                    high
+                })
+                .collect(),
+        );
     }
     out
 }
@@ -292,13 +342,7 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
     check_finite(record.angle)?;
     let ts = record.sample_period_s;
     let mean = record.angle.iter().sum::<f64>() / n as f64;
-    let crossings: Vec<f64> = record
-        .angle
-        .windows(2)
-        .enumerate()
-        .filter(|(_, w)| (w[0] - mean) * (w[1] - mean) < 0.0)
-        .map(|(i, w)| (i as f64 + (mean - w[0]) / (w[1] - w[0])) * ts)
-        .collect();
+    let crossings = mean_crossings(record.angle, mean, ts);
     if crossings.len() < 3 {
         let (lo, hi) = min_max(record.angle);
         return Err(FitError::NoResponse {
@@ -367,6 +411,29 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
     })
 }
 
+/// The times the angle crosses `mean`, each counted once the angle has gone a fifth of its RMS
+/// beyond it (noise near a crossing would count many): the last crossing before that.
+fn mean_crossings(angle: &[f64], mean: f64, ts: f64) -> Vec<f64> {
+    let rms = (angle.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / angle.len() as f64).sqrt();
+    let threshold = 0.2 * rms;
+    let mut side = 0.0f64;
+    let mut last = None;
+    let mut crossings = Vec::new();
+    for (i, w) in angle.windows(2).enumerate() {
+        if (w[0] - mean) * (w[1] - mean) < 0.0 {
+            last = Some((i as f64 + (mean - w[0]) / (w[1] - w[0])) * ts);
+        }
+        let now = w[1] - mean;
+        if now.abs() > threshold && now.signum() != side {
+            if side != 0.0 {
+                crossings.extend(last);
+            }
+            side = now.signum();
+        }
+    }
+    crossings
+}
+
 /// The period of a pendulum swinging with amplitude `amplitude_rad` over its small-amplitude
 /// period: 1/AGM(1, cos(θ/2)) (the complete elliptic integral of the first kind).
 pub fn period_ratio(amplitude_rad: f64) -> f64 {
@@ -432,6 +499,48 @@ fn grid_search(
         (b_lo, b_hi) = ((y - 2.0 * db).max(b.0), (y + 2.0 * db).min(b.1));
     }
     best.map(|(x, y, _)| (x, y))
+}
+
+/// Walk downhill from `start` by compass steps (8 directions), halving the step when none is
+/// better, until it is a thousandth of `step`; `b` stays within `b_range`.
+fn polish(
+    cost: impl Fn(f64, f64) -> Option<f64>,
+    start: (f64, f64),
+    step: (f64, f64),
+    b_range: (f64, f64),
+) -> (f64, f64) {
+    let finite = |x: f64, y: f64| cost(x, y).filter(|c| c.is_finite());
+    let Some(mut best) = finite(start.0, start.1) else {
+        return start;
+    };
+    let (mut x, mut y) = start;
+    let (mut dx, mut dy) = step;
+    let mut halvings = 0;
+    while halvings < 10 {
+        let mut moved = false;
+        for (i, j) in [
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (0.0, 1.0),
+            (0.0, -1.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+            (1.0, -1.0),
+            (-1.0, 1.0),
+        ] {
+            let (cx, cy) = (x + i * dx, (y + j * dy).clamp(b_range.0, b_range.1));
+            if let Some(c) = finite(cx, cy).filter(|&c| c < best) {
+                (x, y, best) = (cx, cy, c);
+                moved = true;
+            }
+        }
+        if !moved {
+            dx /= 2.0;
+            dy /= 2.0;
+            halvings += 1;
+        }
+    }
+    (x, y)
 }
 
 /// Least squares of `y` on the columns of `basis`: the coefficients and the residual sum of
@@ -602,8 +711,10 @@ mod test {
         let position = servo_record(t, k, b, d, &command, 10e-6, 2.0);
         let record = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &command,
             position: &position,
+            reaction: None,
         };
         let (fit, _) = fit_servo(&record).unwrap();
         let rel = |e: Estimate, truth: f64| (e.value - truth).abs() / truth;
@@ -626,8 +737,10 @@ mod test {
             .collect();
         let record = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &command,
             position: &position,
+            reaction: None,
         };
         let (fit, _) = fit_servo(&record).unwrap();
         assert!((fit.gain.value + 1.0).abs() < 0.01, "{fit:?}");
@@ -641,8 +754,10 @@ mod test {
         let still = vec![0.25; 100];
         let record = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &command,
             position: &still,
+            reaction: None,
         };
         assert!(matches!(
             fit_servo(&record),
@@ -652,22 +767,28 @@ mod test {
         let moving: Vec<f64> = (0..100).map(|j| j as f64 * 1e-3).collect();
         let record = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &flat,
             position: &moving,
+            reaction: None,
         };
         assert_eq!(fit_servo(&record).unwrap_err(), FitError::NoExcitation);
         let short = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &command[..5],
             position: &moving[..5],
+            reaction: None,
         };
         assert!(matches!(fit_servo(&short), Err(FitError::TooShort { .. })));
         let mut bad = moving.clone();
         bad[7] = f64::NAN;
         let record = ServoRecord {
             sample_period_s: 0.01,
+            max_time_constant_s: 2.0,
             command: &command,
             position: &bad,
+            reaction: None,
         };
         assert_eq!(
             fit_servo(&record).unwrap_err(),

@@ -1,9 +1,10 @@
 //! The whole identification against the plant's own physics, no bus: the experiment commands
-//! a cart whose truth differs from the model in every parameter identification measures.
+//! a cart (or a rotary arm) whose truth differs from the model in every parameter
+//! identification measures.
 
-use plant::{CartParams, CartPlant};
+use plant::{CartParams, CartPlant, RotaryParams, RotaryPhysical, RotaryPlant};
 
-use super::analysis::analyse;
+use super::analysis::{Mechanism, RotaryKnown, analyse};
 use super::experiment::{Experiment, ExperimentSpec, Sample, Step};
 
 /// A deterministic Gaussian noise source (xorshift, sum of twelve uniforms).
@@ -46,7 +47,13 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
     let mut plant = CartPlant::new(params, [0.0, 0.0, std::f64::consts::PI, 0.0])
         .with_command_bias(truth.bias_m_s / truth.gain);
     let nominal = CartParams::document_000();
-    let spec = ExperimentSpec::cart(ts, nominal.servo_gain, nominal.length_m, 9.81);
+    let spec = ExperimentSpec::cart(
+        ts,
+        nominal.servo_gain,
+        nominal.servo_time_constant_s,
+        nominal.length_m,
+        9.81,
+    );
     let mut experiment = Experiment::new(spec);
     let mut noise = Noise(0x2545_F491_4F6C_DD1D);
     let (cart_count, angle_count) = (10e-6, std::f64::consts::TAU / 4096.0);
@@ -81,7 +88,12 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
             plant.step(applied, ts / 10.0);
         }
     }
-    analyse(experiment.rows(), ts, 9.81).unwrap()
+    analyse(
+        experiment.rows(),
+        &spec,
+        &Mechanism::Cart { gravity_m_s2: 9.81 },
+    )
+    .unwrap()
 }
 
 fn within(value: f64, truth: f64, relative: f64) -> bool {
@@ -134,4 +146,104 @@ fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model(
     assert!(within(id.servo.time_constant_s.value, 0.01, 0.03), "{id:?}");
     assert!(within(id.length_m.value, 0.225, 0.005), "{id:?}");
     assert!(id.servo.dead_time_s.value < 0.002, "{id:?}");
+}
+
+/// Run document 001's experiment against the rotary `truth` read by 4096-count encoders, the
+/// arm's counting `arm_sign`; the record's analysis and the model's constants.
+fn identify_rotary(
+    truth: &RotaryPhysical,
+    arm_sign: f64,
+    noise_counts: f64,
+) -> super::analysis::Identified {
+    let ts = 0.01;
+    let table = RotaryPhysical::document_001();
+    let model = RotaryParams::printed();
+    let params = model.with_physical_change(&table, truth);
+    let mut plant = RotaryPlant::new(params, [0.0, std::f64::consts::PI, 0.0, 0.0]);
+    let damping = model.back_emf_damping + model.arm_damping_n_m_s_rad;
+    let spec = ExperimentSpec::rotary(
+        ts,
+        model.torque_per_volt / damping,
+        model.arm_inertia_kg_m2 / damping,
+        (model.arm_inertia_kg_m2 * model.gravity_torque_n_m
+            / (model.arm_inertia_kg_m2 * model.pendulum_inertia_kg_m2
+                - model.coupling_kg_m2.powi(2)))
+        .sqrt()
+            / std::f64::consts::TAU,
+    );
+    let mut experiment = Experiment::new(spec);
+    let mut noise = Noise(0x2545_F491_4F6C_DD1D);
+    let count = std::f64::consts::TAU / 4096.0;
+    let read = |si: f64, sign: f64, n: f64| ((sign * si / count + n).floor() + 0.5) * count;
+    loop {
+        let [theta, alpha, _, _] = plant.state();
+        let sample = Sample {
+            position: read(theta, arm_sign, noise_counts * noise.gaussian()),
+            angle: read(alpha, 1.0, noise_counts * noise.gaussian()),
+        };
+        let volts = match experiment.step(sample) {
+            Step::Command(u) => u,
+            Step::Done => break,
+            Step::Fault(f) => panic!("{f}"),
+        };
+        for _ in 0..10 {
+            plant.step(volts, ts / 10.0);
+        }
+    }
+    let known = RotaryKnown {
+        arm_inertia_kg_m2: model.arm_inertia_kg_m2,
+        coupling_kg_m2: model.coupling_kg_m2,
+        gravity_torque_n_m: model.gravity_torque_n_m,
+        resistance_ohm: table.resistance_ohm,
+        pendulum_mass_kg: table.pendulum_mass_kg,
+        pendulum_com_m: table.pendulum_com_m,
+        gravity_m_s2: table.gravity_m_s2,
+    };
+    analyse(experiment.rows(), &spec, &Mechanism::Rotary(known)).unwrap()
+}
+
+#[test]
+fn a_rotary_arm_unlike_its_model_gives_its_motor_and_pendulum() {
+    let table = RotaryPhysical::document_001();
+    let truth = RotaryPhysical {
+        back_emf_v_s_rad: 1.15 * table.back_emf_v_s_rad,
+        torque_constant_n_m_a: 1.15 * table.torque_constant_n_m_a,
+        arm_damping_n_m_s_rad: 1e-4,
+        pendulum_inertia_kg_m2: 1.2 * table.pendulum_inertia_kg_m2,
+        ..table
+    };
+    let id = identify_rotary(&truth, -1.0, 2.0);
+    let r = id.rotary.unwrap();
+    let moved = RotaryParams::printed().with_physical_change(&table, &truth);
+    let held_hz =
+        (moved.gravity_torque_n_m / moved.pendulum_inertia_kg_m2).sqrt() / std::f64::consts::TAU;
+    assert_eq!((id.position_sign, id.angle_sign), (-1.0, 1.0), "{id:?}");
+    assert!(
+        within(r.back_emf_v_s_rad.value, truth.back_emf_v_s_rad, 0.03),
+        "{r:?}"
+    );
+    assert!(within(r.arm_damping_n_m_s_rad.value, 1e-4, 0.03), "{r:?}");
+    assert!(within(r.held_swing_hz.value, held_hz, 0.03), "{r:?}");
+    assert!(
+        within(
+            r.pendulum_inertia_about_pivot_kg_m2.value,
+            moved.pendulum_inertia_kg_m2,
+            0.03
+        ),
+        "{r:?}"
+    );
+    // The servo's own figures: G = e/(f + B_r), τ = a/(f + B_r).
+    let total = moved.back_emf_damping + moved.arm_damping_n_m_s_rad;
+    assert!(
+        within(id.servo.gain.value, moved.torque_per_volt / total, 0.01),
+        "{id:?}"
+    );
+    assert!(
+        within(
+            id.servo.time_constant_s.value,
+            moved.arm_inertia_kg_m2 / total,
+            0.01
+        ),
+        "{id:?}"
+    );
 }

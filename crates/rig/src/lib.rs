@@ -684,19 +684,35 @@ impl Default for ScenarioConfig {
 
 /// The experiment of `controller identify` (`[identify]`): how far and how hard it may move
 /// the rig. Every key is optional; an absent one takes the plant's default (the cart's: ±5 cm
-/// travel, ±0.08 pulses; the rotary arm's: ±0.5 rad, ±1.5 V).
+/// travel, ±0.08 pulses of 0.3 s; the rotary arm's: ±0.5 rad, ±0.05 V pulses of 3 s on a
+/// hold with a velocity term).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct IdentifyConfig {
     /// Largest distance from the start the cart (m) or arm (rad) may reach.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub travel: Option<f64>,
-    /// Amplitude of the probe and servo pulses (volt-equivalent, or V).
+    /// Amplitude of the servo pulses (volt-equivalent, or V).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pulse: Option<f64>,
-    /// Gain of the weak position hold between pulses, in 1/s.
+    /// Length of each servo pulse and of each pause between them, in s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pulse_s: Option<f64>,
+    /// Amplitude of the open-loop probe pulse (volt-equivalent, or V).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_pulse: Option<f64>,
+    /// Length of the probe pulse, in s (it then rests as long).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_s: Option<f64>,
+    /// Position gain of the weak hold between pulses, in 1/s.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hold_per_s: Option<f64>,
+    /// Velocity gain of the weak hold: command per velocity, in units of the nominal gain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_velocity: Option<f64>,
+    /// How long the hold alone runs between the excitation and the free swing, in s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rest_s: Option<f64>,
     /// Amplitude of the resonant excitation of the pendulum (m or rad).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub excitation: Option<f64>,
@@ -1025,6 +1041,9 @@ impl Config {
         for (name, v) in [
             ("identify.travel", i.travel),
             ("identify.pulse", i.pulse),
+            ("identify.pulse_s", i.pulse_s),
+            ("identify.probe_pulse", i.probe_pulse),
+            ("identify.probe_s", i.probe_s),
             ("identify.hold_per_s", i.hold_per_s),
             ("identify.excitation", i.excitation),
             ("identify.swing_s", i.swing_s),
@@ -1034,6 +1053,17 @@ impl Config {
                 ensure!(
                     v.is_finite() && v > 0.0,
                     "{name} = {v}: must be a finite number > 0"
+                );
+            }
+        }
+        for (name, v) in [
+            ("identify.hold_velocity", i.hold_velocity),
+            ("identify.rest_s", i.rest_s),
+        ] {
+            if let Some(v) = v {
+                ensure!(
+                    v.is_finite() && v >= 0.0,
+                    "{name} = {v}: must be a finite number >= 0"
                 );
             }
         }
