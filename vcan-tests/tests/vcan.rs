@@ -15,6 +15,7 @@
 //! | `bad_input` | cangen floods and wrong-length frames on the live bus |
 //! | `config` | other interfaces and node IDs from a config file |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s |
+//! | `identify` | `controller identify` measures a cart unlike its model; its overlay balances it |
 
 #[macro_use]
 #[path = "vcan/util.rs"]
@@ -30,6 +31,8 @@ mod boot;
 mod config;
 #[path = "vcan/faults.rs"]
 mod faults;
+#[path = "vcan/identify.rs"]
+mod identify;
 #[path = "vcan/interop.rs"]
 mod interop;
 #[path = "vcan/smoke.rs"]

@@ -183,8 +183,12 @@ fn summary(
         "", "configured", "identified ± 1σ"
     )?;
     for f in &c.findings {
-        let configured = f.configured.map_or("-".to_owned(), |v| format!("{v:.5}"));
-        let identified = format!("{:.5} ± {:.5}", f.identified.value, f.identified.sigma);
+        let configured = f.configured.map_or("-".to_owned(), number);
+        let identified = format!(
+            "{} ± {}",
+            number(f.identified.value),
+            number(f.identified.sigma)
+        );
         writeln!(
             w,
             "{} {:<36} {:>12} {:>26} {}{}",
@@ -205,6 +209,15 @@ fn summary(
         writeln!(w, "  note: {note}")?;
     }
     Ok(())
+}
+
+/// Five decimals, or five significant digits for the small constants of the rotary motor.
+fn number(v: f64) -> String {
+    if v == 0.0 || v.abs() >= 0.01 {
+        format!("{v:.5}")
+    } else {
+        format!("{v:.4e}")
+    }
 }
 
 fn stage_rows(rows: &[Row], stage: Stage) -> Vec<(usize, &Row)> {
