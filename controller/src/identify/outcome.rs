@@ -303,12 +303,11 @@ pub fn conclude(config: &Config, id: &Identified) -> Conclusion {
             out.controller.velocity_bias_m_s = demand_bias.value;
             if velocity_mode {
                 notes.push(format!(
-                    "the drive moved the cart {:.5} m/s per {:.3e} m/s demanded: the overlay \
-                     keeps the commands the drive was measured under (the same wire value per \
-                     u) by writing the model's gain K into plant.cart.servo_gain and the \
-                     drive's real scale into catalogue.scaling.drive_target_per_unit",
-                    servo.gain.value * scale.drive_target_per_unit / model.servo_gain,
-                    scale.drive_target_per_unit,
+                    "the drive moved the cart {:.5} m/s per m/s demanded: the overlay keeps \
+                     the commands the drive was measured under (the same wire value per u) by \
+                     writing the model's gain K into plant.cart.servo_gain and the drive's \
+                     real scale into catalogue.scaling.drive_target_per_unit",
+                    servo.gain.value / model.servo_gain,
                 ));
             }
         }
