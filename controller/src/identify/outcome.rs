@@ -521,6 +521,22 @@ mod test {
         let spec = experiment_spec(&config);
         assert_eq!(spec.travel, 0.03);
         assert_eq!(spec.pulse, 0.08);
+        // The rotary arm's own defaults, and its keys over them.
+        let rotary = Config::from_toml_str(
+            "[plant]\nkind = \"rotary\"\n[identify]\npulse_s = 2.0\nhold_velocity = 0.0\nprobe_pulse = 0.3\n",
+        )
+        .unwrap();
+        let spec = experiment_spec(&rotary);
+        assert_eq!(
+            (spec.pulse, spec.pulse_s, spec.probe_pulse),
+            (0.05, 2.0, 0.3)
+        );
+        assert_eq!(
+            (spec.hold_velocity, spec.rest_s, spec.travel),
+            (0.0, 3.0, 0.5)
+        );
+        assert!(!spec.hold_during_swing);
+        assert!(spec.max_time_constant_s() > 10.0, "{spec:?}");
         let hanging = experiment_config(&config);
         assert_eq!(hanging.scenario.initial_angle_deg, 180.0);
         assert!(hanging.scenario.steps.is_empty());

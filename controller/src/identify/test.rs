@@ -149,12 +149,13 @@ fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model(
 }
 
 /// Run document 001's experiment against the rotary `truth` read by 4096-count encoders, the
-/// arm's counting `arm_sign`; the record's analysis and the model's constants.
+/// arm's counting `arm_sign`: the record's analysis, and the arm's largest excursion from its
+/// start over the servo stage (rad).
 fn identify_rotary(
     truth: &RotaryPhysical,
     arm_sign: f64,
     noise_counts: f64,
-) -> super::analysis::Identified {
+) -> (super::analysis::Identified, f64) {
     let ts = 0.01;
     let table = RotaryPhysical::document_001();
     let model = RotaryParams::printed();
@@ -199,7 +200,14 @@ fn identify_rotary(
         pendulum_com_m: table.pendulum_com_m,
         gravity_m_s2: table.gravity_m_s2,
     };
-    analyse(experiment.rows(), &spec, &Mechanism::Rotary(known)).unwrap()
+    let rows = experiment.rows();
+    let excursion = rows
+        .iter()
+        .filter(|r| r.stage == super::experiment::Stage::Servo)
+        .map(|r| (r.position - rows[0].position).abs())
+        .fold(0.0, f64::max);
+    let id = analyse(rows, &spec, &Mechanism::Rotary(known)).unwrap();
+    (id, excursion)
 }
 
 #[test]
@@ -212,7 +220,12 @@ fn a_rotary_arm_unlike_its_model_gives_its_motor_and_pendulum() {
         pendulum_inertia_kg_m2: 1.2 * table.pendulum_inertia_kg_m2,
         ..table
     };
-    let id = identify_rotary(&truth, -1.0, 2.0);
+    let (id, excursion) = identify_rotary(&truth, -1.0, 2.0);
+    // The hold's velocity term damps the arm: the pulses move it ~0.2 rad, never past 0.3.
+    assert!(
+        excursion < 0.3,
+        "the arm swung {excursion} rad from its start"
+    );
     let r = id.rotary.unwrap();
     let moved = RotaryParams::printed().with_physical_change(&table, &truth);
     let held_hz =

@@ -1228,6 +1228,13 @@ mod test {
         assert_eq!(c.controller.velocity_bias_m_s, 0.02);
         let err = Config::from_toml_str("[identify]\nswing_s = -1.0\n").unwrap_err();
         assert_eq!(err.0, "identify.swing_s = -1: must be a finite number > 0");
+        let err = Config::from_toml_str("[identify]\nhold_velocity = -1.0\n").unwrap_err();
+        assert_eq!(
+            err.0,
+            "identify.hold_velocity = -1: must be a finite number >= 0"
+        );
+        let err = Config::from_toml_str("[identify]\npulse_s = 0.0\n").unwrap_err();
+        assert_eq!(err.0, "identify.pulse_s = 0: must be a finite number > 0");
         let err = Config::from_toml_str(
             "[plant]\nkind = \"rotary\"\n[drive]\nmode = \"voltage\"\n[controller]\nvelocity_bias_m_s = 0.1\n",
         )
