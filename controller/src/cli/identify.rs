@@ -1,6 +1,7 @@
 //! `controller identify`: measure the rig's model over the bus the loop will use — the servo's
 //! time constant, gain, bias and dead time, the pendulum's length and friction, the sensors'
-//! signs — and write the configuration with them in place.
+//! signs; for the rotary arm its motor's constants, its damping and its pendulum's frequency
+//! and inertia — and write the configuration with them in place.
 //!
 //! This module runs the experiment on a real interface and turns any record (from here or from
 //! the simulated rig) into the output directory: `identified.toml`, `report.json`, the fits
@@ -33,6 +34,9 @@ pub struct Args {
     /// Rig configuration (TOML); defaults to the embedded document-000 configuration.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// The plant (overrides `plant.kind`): document 000's cart or document 001's rotary arm.
+    #[arg(long, value_parser = ["cart", "rotary"])]
+    pub plant: Option<String>,
     /// Directory for identified.toml, report.json and the plots.
     #[arg(long, value_name = "DIR", default_value = "out/identify")]
     pub out: PathBuf,
@@ -45,6 +49,7 @@ pub struct Args {
 /// cannot be analysed (exit code 1).
 pub fn run(args: Args) -> Result<ExitCode, Failure> {
     let mut config = load_config(args.config.as_deref())?;
+    apply_plant(&args, &mut config)?;
     if let Some(iface) = &args.iface {
         config.bus.control = iface.clone();
     }
@@ -74,6 +79,23 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         .map_err(Failure::runtime)
     })?;
     write_outcome(&config, &report.stop, &report.experiment, &args.out)
+}
+
+/// Put `--plant` into `config`, with the plant's defaults (the rotary arm's voltage drive).
+///
+/// # Errors
+/// The configuration that results is not valid (exit code 2).
+pub fn apply_plant(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
+    if let Some(plant) = &args.plant {
+        config.plant.kind = if plant == "rotary" {
+            rig::PlantKind::Rotary
+        } else {
+            rig::PlantKind::Cart
+        };
+        config.apply_plant_defaults();
+        config.validate().map_err(Failure::usage)?;
+    }
+    Ok(())
 }
 
 /// Analyse the record of an experiment that ran from `config` and stopped for `stop`; write
@@ -316,14 +338,17 @@ fn swing_panel(rows: &[Row], id: &Identified, ts: f64) -> Panel {
     } else {
         (0.0, 0.0)
     };
-    let mut panel = Panel::new(
-        format!(
+    let title = match &id.rotary {
+        Some(r) => format!(
+            "free swing of pendulum and arm: {:.4} Hz, decay {:.4} 1/s; arm held {:.4} Hz",
+            s.natural_frequency_hz.value, decay, r.held_swing_hz.value
+        ),
+        None => format!(
             "free swing: natural frequency {:.4} Hz, decay {:.4} 1/s, length {:.4} m",
             s.natural_frequency_hz.value, decay, id.length_m.value
         ),
-        "t [s]",
-        "angle as counted [rad]",
-    );
+    };
+    let mut panel = Panel::new(title, "t [s]", "angle as counted [rad]");
     panel.series = vec![
         Series {
             label: "measured".into(),

@@ -1,5 +1,6 @@
 //! The fits behind `controller identify`: a first-order servo with dead time from a position
-//! record, and a damped pendulum swing from an angle record (pure numerics).
+//! record (with the pendulum's reaction on it, for the rotary arm), and a damped pendulum
+//! swing from an angle record (pure numerics).
 //!
 //! Both are output-error fits: the model is simulated from the recorded command (or from its
 //! initial condition) and compared with the measured samples, so encoder quantisation and noise

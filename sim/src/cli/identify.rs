@@ -37,6 +37,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         return bus_identify::run(args.bus);
     }
     let mut config = load_config(args.bus.config.as_deref())?;
+    bus_identify::apply_plant(&args.bus, &mut config)?;
     for setting in &args.truth {
         let (key, value) = setting.split_once('=').ok_or_else(|| {
             Failure::usage(anyhow::anyhow!("--truth {setting:?}: expected KEY=VALUE"))
