@@ -92,8 +92,12 @@ fn identify_writes_the_configuration_the_report_and_the_fits_and_marks_what_diff
     assert!(marked("controller.position_sign"), "{stdout}");
     assert!(marked("plant.cart.servo_gain"), "{stdout}");
     assert!(!marked("controller.angle_sign"), "{stdout}");
-    assert!(!marked("plant.cart.length_m"), "{stdout}");
+    assert!(!marked("plant.cart.servo_time_constant_s"), "{stdout}");
     let found = rig::Config::load(Some(&dir.join("identified.toml"))).unwrap();
+    // The length is right to 0.02 % (its σ, from a swing with no encoder noise, is smaller
+    // than what the finite-amplitude correction leaves: it may be marked).
+    let length = found.plant.cart.length_m;
+    assert!((length - 0.225).abs() < 0.225 * 2e-4, "{length}");
     assert_eq!(found.controller.position_sign, -1.0);
     assert!(
         (found.plant.cart.servo_gain - 0.8).abs() < 0.01,
