@@ -18,6 +18,7 @@
 //! | `reaction` | benchmark: the controller's reaction and SYNC timing against a minimal blocking-socket loop, alternating |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s; `probe --plan` shows a vendor drive's remap, and nothing once commissioned |
 //! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
+//! | `identify` | `controller identify` measures a cart unlike its model; its overlay balances it |
 
 #[macro_use]
 #[path = "vcan/util.rs"]
@@ -35,6 +36,8 @@ mod config;
 mod faults;
 #[path = "vcan/gateway.rs"]
 mod gateway;
+#[path = "vcan/identify.rs"]
+mod identify;
 #[path = "vcan/interop.rs"]
 mod interop;
 #[path = "vcan/python_canopen.rs"]
