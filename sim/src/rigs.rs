@@ -118,8 +118,9 @@ pub fn rig_config(base: &rig::Config, k: usize) -> Result<rig::Config, SimError>
     // Every rig's controller on the one virtual clock's grid: all rigs sample at once, the
     // bus's worst case every cycle.
     config.timing.sync_on_clock_grid = true;
-    // All controllers commission their nodes at once, beside the loops already running: an
-    // SDO answer can take longer than one rig's default allows (15 rigs: 300 ms too short).
+    // All controllers commission their nodes at once, beside the loops already running, and
+    // SDO answers (COB-IDs 0x580 + node) lose arbitration to every rig's loop: with 17 rigs
+    // an answer can wait longer than three tries of the default 200 ms.
     config.timing.sdo_timeout_ms = config.timing.sdo_timeout_ms.max(RIGS_SDO_TIMEOUT_MS);
     config.validate().map_err(|e| SimError::Node {
         node: "rigs",

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use protocol::od::ObjectAddr;
 use protocol::sdo::client::{ClientTransfer, Step, TransferError};
-use protocol::sdo::{AbortCode, LEN, ServerCommand};
+use protocol::sdo::{AbortCode, LEN};
 use protocol::{CobId, NodeId};
 
 /// How many times an SDO transfer is tried before its node counts as not answering.
@@ -187,18 +187,17 @@ impl Exchange {
     }
 
     /// Take the server's response `payload`: the next request (or the abort the client owes)
-    /// goes into `frames`. A response about another object (a late answer to an earlier
-    /// transfer) is not this one's: ignored, nothing sent.
+    /// goes into `frames`. A late answer to an earlier transfer (another object, or an
+    /// initiate response this step does not wait for, as an earlier read's duplicate answer
+    /// arriving while the same object is written) is not this one's: ignored, nothing sent.
     pub fn on_response<F: embedded_can::Frame>(
         &mut self,
         payload: &[u8],
         frames: &mut Vec<F>,
     ) -> Answered {
         let t = &self.transfer;
-        if let Ok(Some(addr)) = ServerCommand::from_bytes(payload).map(|c| c.addr()) {
-            if addr != t.addr {
-                return Answered::NotThis;
-            }
+        if !self.client.awaits(payload) {
+            return Answered::NotThis;
         }
         let action = t.action();
         let value = match self.client.on_response(payload) {

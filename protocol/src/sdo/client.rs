@@ -285,6 +285,29 @@ impl ClientTransfer {
         Step::Done(value)
     }
 
+    /// Whether `payload` can be an answer to this transfer at its current step. It cannot when
+    /// it names another object, or when it is an initiate response this step does not wait
+    /// for (an upload's while downloading, any once the segments flow): a late answer to an
+    /// earlier transfer, which a client ignores rather than aborting the transfer it has now.
+    /// Everything else (segments, aborts of this object, what does not decode) is this
+    /// transfer's, for [`ClientTransfer::on_response`] to judge.
+    pub fn awaits(&self, payload: &[u8]) -> bool {
+        let Ok(response) = ServerCommand::from_bytes(payload) else {
+            return true;
+        };
+        if response.addr().is_some_and(|addr| addr != self.addr) {
+            return false;
+        }
+        let initiating = matches!(self.phase, Phase::Initiating);
+        match response {
+            ServerCommand::ExpeditedUpload { .. } | ServerCommand::InitiateUpload { .. } => {
+                initiating && self.uploads()
+            }
+            ServerCommand::InitiateDownload { .. } => initiating && !self.uploads(),
+            _ => true,
+        }
+    }
+
     /// Take the server's response payload: the next request, the result, or the failure.
     pub fn on_response(&mut self, payload: &[u8]) -> Step {
         if matches!(self.phase, Phase::Idle | Phase::Finished) {
@@ -505,6 +528,38 @@ mod test {
             down.on_response(&[0x20, 0, 0, 0, 0, 0, 0, 0]),
             Step::Done(None)
         );
+    }
+
+    #[test]
+    fn late_answers_to_earlier_transfers_are_not_awaited() {
+        const SYNC_COB: ObjectAddr = ObjectAddr::new(0x1005, 0);
+        // 0x1005:00 = 0x80 read (expedited upload response), and written (download response).
+        let read_answer = [0x4F, 0x05, 0x10, 0, 0x80, 0, 0, 0];
+        let write_answer = [0x60, 0x05, 0x10, 0, 0, 0, 0, 0];
+        let abort = [0x80, 0x05, 0x10, 0, 0x00, 0x00, 0x02, 0x06];
+        // A read's duplicate answer while the same object is written: not this transfer's.
+        let mut down = ClientTransfer::download(server(), SYNC_COB, vec![0x80, 0, 0, 0]);
+        down.start();
+        assert!(!down.awaits(&read_answer));
+        assert!(down.awaits(&write_answer));
+        assert!(down.awaits(&abort));
+        assert!(
+            !down.awaits(&[0x60, 0x08, 0x10, 0, 0, 0, 0, 0]),
+            "another object"
+        );
+        assert_eq!(down.on_response(&write_answer), Step::Done(None));
+        // A write's late answer while reading; then, once the segments flow, any initiate
+        // response.
+        let mut up = ClientTransfer::upload(server(), NAME);
+        up.start();
+        assert!(!up.awaits(&[0x60, 0x08, 0x10, 0, 0, 0, 0, 0]));
+        let initiate = [0x41, 0x08, 0x10, 0, 10, 0, 0, 0];
+        assert!(up.awaits(&initiate));
+        assert!(matches!(up.on_response(&initiate), Step::Send(_)));
+        assert!(!up.awaits(&initiate), "a duplicate initiate response");
+        assert!(up.awaits(&[0x00, b'p', b'e', b'n', b'd', b'u', b'l', b'u']));
+        // What does not decode is judged by the transfer.
+        assert!(up.awaits(&[0x43, 0x08]));
     }
 
     #[test]
