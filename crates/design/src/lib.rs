@@ -5,7 +5,8 @@
 //! parameter types — and any LTI plant from TOML), eigenvalues,
 //! controllability/observability and their numerical rank, ZOH discretisation with whole or
 //! fractional input delay, CARE/DARE solvers that never invert A, LQR, DLQR, LQI and
-//! steady-state Kalman gains, and the [`DesignReport`] the `controller design` command prints.
+//! steady-state Kalman gains, the condensed program of constrained model predictive control
+//! ([`Mpc`]), and the [`DesignReport`] the `controller design` command prints.
 //!
 //! Documents 000 and 001 are the two lab reports whose numbers the designs reproduce; what they
 //! are, which numbers and which of their mistakes, is in `docs/sources.md` at the repository
@@ -48,6 +49,7 @@ mod discrete;
 mod error;
 mod linalg;
 mod lqr;
+mod mpc;
 mod plant;
 mod report;
 mod riccati;
@@ -59,6 +61,7 @@ pub use linalg::{Rank, ctrb, eigenvalues, expm, obsv, rank, spectral_abscissa, s
 pub use lqr::{
     ContinuousKalman, Kalman, Lqr, dlqi, dlqr, kalman_continuous, kalman_discrete, lqi, lqr,
 };
+pub use mpc::{Mpc, MpcSpec, Solve};
 pub use report::{
     DesignOptions, DesignReport, Gain, ParameterEntry, SweepRow, format_number, report,
 };

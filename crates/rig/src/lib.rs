@@ -473,6 +473,58 @@ pub enum Estimator {
     FiniteDifference,
 }
 
+/// The balancing law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Law {
+    /// State feedback from the DLQR (LQI) design, clamped at ±U_max.
+    #[default]
+    Lqr,
+    /// Constrained model predictive control over the same model and weights (`[controller.mpc]`).
+    Mpc,
+}
+
+/// The model predictive law (`controller.law = "mpc"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcConfig {
+    /// Prediction horizon, in samples.
+    pub horizon: usize,
+    /// Solver iterations allowed per cycle (the compute budget); a solve that needs more falls
+    /// back to the LQR command for that cycle.
+    pub max_iterations: u32,
+    /// Largest change of the command from one sample to the next, volt-equivalent per second
+    /// (absent: no rate limit).
+    pub rate_limit_per_s: Option<f64>,
+    /// The predicted cart position (arm angle) is kept within ±this, in m (rad); absent: 90 % of
+    /// `controller.soft_limit`, inside the supervisor's stop.
+    pub position_limit: Option<f64>,
+    /// Quadratic weight of the slack that keeps the position constraint soft.
+    pub slack_weight: f64,
+    /// Test hook: treat every k-th solve as failed (0: never), so the LQR fallback is exercised.
+    pub fail_every: u32,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        MpcConfig {
+            horizon: 30,
+            max_iterations: 50,
+            rate_limit_per_s: None,
+            position_limit: None,
+            slack_weight: 1e6,
+            fail_every: 0,
+        }
+    }
+}
+
+impl MpcConfig {
+    /// The position constraint for a supervisor stopping at ±`soft_limit`.
+    pub fn position_limit_or(&self, soft_limit: f64) -> f64 {
+        self.position_limit.unwrap_or(0.9 * soft_limit)
+    }
+}
+
 /// Where the cart position comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -496,6 +548,10 @@ pub struct ControllerConfig {
     pub gain: Vec<f64>,
     /// State estimator.
     pub estimator: Estimator,
+    /// Balancing law.
+    pub law: Law,
+    /// The model predictive law's horizon, budget and constraints.
+    pub mpc: MpcConfig,
     /// Integral action on the cart position / arm angle.
     pub integral: bool,
     /// Weight of the position integral in the LQI design.
@@ -533,6 +589,8 @@ impl Default for ControllerConfig {
             r: 1.0,
             gain: Vec::new(),
             estimator: Estimator::Kalman,
+            law: Law::Lqr,
+            mpc: MpcConfig::default(),
             integral: false,
             integral_weight: 1.0,
             u_max: 10.0,
@@ -1021,6 +1079,7 @@ impl Config {
             "controller.velocity_bias_m_s = {}: must be finite, and 0 unless plant.kind = \"cart\"",
             self.controller.velocity_bias_m_s
         );
+        self.validate_mpc()?;
         let i = &self.identify;
         for (name, v) in [
             ("identify.travel", i.travel),
@@ -1080,6 +1139,33 @@ impl Config {
 }
 
 impl Config {
+    /// Check `[controller.mpc]`.
+    fn validate_mpc(&self) -> Result<(), ConfigError> {
+        let m = &self.controller.mpc;
+        ensure!(
+            (1..=500).contains(&m.horizon),
+            "controller.mpc.horizon = {}: must be from 1 to 500 samples",
+            m.horizon
+        );
+        ensure!(
+            m.max_iterations >= 1,
+            "controller.mpc.max_iterations = 0: must be >= 1"
+        );
+        for (name, v) in [
+            ("controller.mpc.rate_limit_per_s", m.rate_limit_per_s),
+            ("controller.mpc.position_limit", m.position_limit),
+            ("controller.mpc.slack_weight", Some(m.slack_weight)),
+        ] {
+            if let Some(v) = v {
+                ensure!(
+                    v.is_finite() && v > 0.0,
+                    "{name} = {v}: must be a finite number > 0"
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// Check `[truth]` as the model's values are checked.
     fn validate_truth(&self) -> Result<(), ConfigError> {
         let truth = &self.truth;
