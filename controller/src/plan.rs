@@ -13,7 +13,7 @@ use protocol::od::Index;
 use rig::{DriveMode, PlantKind};
 
 use crate::control::estimator::{Estimator, FiniteDifference, Kalman, Layout};
-use crate::control::law::{Gains, Law};
+use crate::control::law::{Gains, Law, Predictive};
 
 /// Everything the loop needs that follows from the configuration.
 #[derive(Debug, Clone)]
@@ -29,6 +29,8 @@ pub struct Plan {
     pub angle_index: usize,
     /// The designed (or configured) gains.
     pub gains: Gains,
+    /// The predictive law in front of the gains (`controller.law = "mpc"`), in its initial state.
+    pub predictive: Option<Predictive>,
     /// The estimator, in its initial state.
     pub estimator: Estimator,
     /// Command saturation ±U_max.
@@ -78,14 +80,18 @@ pub enum PlanError {
 }
 
 impl Plan {
-    /// A fresh control law with this plan's gains.
+    /// A fresh control law with this plan's gains (and predictive part).
     pub fn law(&self) -> Law {
-        Law::new(
+        let law = Law::new(
             self.gains.clone(),
             self.u_max,
             self.sample_period_s,
             self.position_index,
-        )
+        );
+        match &self.predictive {
+            Some(p) => law.with_predictive(p.clone()),
+            None => law,
+        }
     }
 
     /// The wire value of an SI target (velocity in m/s or voltage in V), saturated to i32.
@@ -179,6 +185,17 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
         )?
     };
 
+    let predictive = match c.law {
+        rig::Law::Lqr => None,
+        rig::Law::Mpc => Some(predictive(
+            &discrete,
+            &q_diag,
+            c,
+            delay_steps,
+            layout.position[0],
+        )?),
+    };
+
     let estimator = match c.estimator {
         rig::Estimator::FiniteDifference => {
             Estimator::FiniteDifference(FiniteDifference::new(layout, n, ts))
@@ -231,6 +248,7 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
         position_index: layout.position[0],
         angle_index: layout.position[1],
         gains,
+        predictive,
         estimator,
         u_max: c.u_max,
         sample_period_s: ts,
@@ -289,4 +307,50 @@ fn design_gains(
         // dlqi integrates r − x; the law integrates x − r: the same gain with the other sign.
         integral: integral.map(|_| -k[m]),
     })
+}
+
+/// The predictive law over the model the gains were designed on, in the law's coordinates:
+/// `[x − x_ref; u_prev (delay_steps = 1); z (integral action)]` with `z⁺ = z + Ts·(x_p − r)`,
+/// p = `position` (the constrained state too), the LQR's weights, and the configured limits.
+fn predictive(
+    discrete: &design::Discrete,
+    q_diag: &[f64],
+    c: &rig::ControllerConfig,
+    delay_steps: usize,
+    position: usize,
+) -> Result<Predictive, design::DesignError> {
+    let n = discrete.f.nrows();
+    let model = discrete.with_input_delay(delay_steps);
+    let m = model.f.nrows();
+    let size = m + usize::from(c.integral);
+    let mut f = DMatrix::zeros(size, size);
+    f.view_mut((0, 0), (m, m)).copy_from(&model.f);
+    let mut g = DMatrix::zeros(size, 1);
+    g.view_mut((0, 0), (m, 1)).copy_from(&model.g);
+    let mut q = DMatrix::zeros(size, size);
+    for (i, w) in q_diag.iter().enumerate() {
+        q[(i, i)] = *w;
+    }
+    if c.integral {
+        f[(m, position)] = discrete.ts;
+        f[(m, m)] = 1.0;
+        q[(m, m)] = c.integral_weight;
+    }
+    let mpc = &c.mpc;
+    let spec = design::MpcSpec {
+        horizon: mpc.horizon,
+        u_max: c.u_max,
+        rate_limit: mpc.rate_limit_per_s.map(|r| r * discrete.ts),
+        position: Some((position, mpc.position_limit_or(c.soft_limit))),
+        slack_weight: mpc.slack_weight,
+        max_iterations: mpc.max_iterations,
+    };
+    let program = design::Mpc::new(&f, &g, &q, c.r, spec)?;
+    Ok(Predictive::new(
+        program,
+        n,
+        delay_steps == 1,
+        c.integral,
+        mpc.fail_every,
+    ))
 }

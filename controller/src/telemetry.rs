@@ -12,6 +12,8 @@ use std::thread;
 /// What the loop was doing in a cycle (a column of every row).
 pub use crate::control::step::Phase;
 
+use crate::control::law::MpcMark;
+
 /// One control cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
@@ -29,19 +31,27 @@ pub struct Row {
     pub u: f64,
     /// The command was clamped at ±U_max.
     pub saturated: bool,
+    /// How the predictive law came to the command (None: the law is the state feedback, and
+    /// the row has no `mpc` columns).
+    pub mpc: Option<MpcMark>,
     /// SYNC → command RPDO latency measured by the controller, in µs.
     pub latency_us: u32,
     /// What the loop was doing.
     pub phase: Phase,
 }
 
-/// The CSV header for a plant whose states are `state_names`.
-pub fn header(state_names: &[String]) -> String {
+/// The CSV header for a plant whose states are `state_names`; `mpc` adds the predictive law's
+/// columns (`mpc`: solved, capped or failed — the last two ran the LQR command — or `-` when
+/// the law did not run; `mpc_iterations`).
+pub fn header(state_names: &[String], mpc: bool) -> String {
     let mut h = String::from("time_s,sync_counter,counts_position,counts_angle");
     for name in state_names {
         let _ = write!(h, ",est_{name}");
     }
     h.push_str(",reference,u,saturated,latency_us,phase");
+    if mpc {
+        h.push_str(",mpc,mpc_iterations");
+    }
     h
 }
 
@@ -64,7 +74,72 @@ impl Row {
             self.latency_us,
             self.phase.name()
         );
+        if let Some(mark) = self.mpc {
+            let _ = write!(line, ",{},{}", mark.name(), mark.iterations());
+        }
         line
+    }
+}
+
+/// How often the predictive law solved, hit its cap or failed over a run, and its iterations.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct MpcCounts {
+    /// Cycles the law ran.
+    pub cycles: usize,
+    pub solved: usize,
+    /// Cycles that ran the LQR command: the cap was reached, or the solver failed.
+    pub capped: usize,
+    pub failed: usize,
+    /// Iterations per cycle: median, 99th percentile, largest.
+    pub iterations_p50: u32,
+    pub iterations_p99: u32,
+    pub iterations_max: u32,
+}
+
+impl MpcCounts {
+    /// The counts of `rows` (None: the law was not predictive).
+    pub fn of(rows: &[Row]) -> Option<MpcCounts> {
+        rows.first()?.mpc?;
+        let mut counts = MpcCounts::default();
+        let mut iterations = Vec::new();
+        for mark in rows.iter().filter_map(|r| r.mpc) {
+            match mark {
+                MpcMark::Idle => continue,
+                MpcMark::Solved { .. } => counts.solved += 1,
+                MpcMark::Capped { .. } => counts.capped += 1,
+                MpcMark::Failed { .. } => counts.failed += 1,
+            }
+            counts.cycles += 1;
+            iterations.push(mark.iterations());
+        }
+        iterations.sort_unstable();
+        let at = |q: f64| {
+            iterations
+                .get(((iterations.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+                .unwrap_or(0)
+        };
+        counts.iterations_p50 = at(0.5);
+        counts.iterations_p99 = at(0.99);
+        counts.iterations_max = iterations.last().copied().unwrap_or(0);
+        Some(counts)
+    }
+}
+
+impl std::fmt::Display for MpcCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "mpc                 {} cycles: {} solved, {} capped and {} failed (LQR command); \
+             iterations p50 {} p99 {} max {}",
+            self.cycles,
+            self.solved,
+            self.capped,
+            self.failed,
+            self.iterations_p50,
+            self.iterations_p99,
+            self.iterations_max
+        )
     }
 }
 
@@ -148,7 +223,8 @@ impl FileRecorder {
 /// # Errors
 /// Any I/O error of `out`.
 pub fn write_csv<W: Write>(mut out: W, state_names: &[String], rows: &[Row]) -> io::Result<()> {
-    writeln!(out, "{}", header(state_names))?;
+    let mpc = rows.first().is_some_and(|r| r.mpc.is_some());
+    writeln!(out, "{}", header(state_names, mpc))?;
     for row in rows {
         writeln!(out, "{}", row.to_csv())?;
     }
@@ -168,6 +244,7 @@ mod test {
             reference: 0.1,
             u: -10.0,
             saturated: true,
+            mpc: None,
             latency_us: 812,
             phase: Phase::Balancing,
         }
@@ -179,7 +256,7 @@ mod test {
             .iter()
             .map(|s| s.to_string())
             .collect();
-        let h = header(&names);
+        let h = header(&names, false);
         let line = row(0.01).to_csv();
         assert_eq!(h.split(',').count(), line.split(',').count());
         assert_eq!(

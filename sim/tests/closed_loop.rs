@@ -604,3 +604,26 @@ fn a_drive_with_its_vendors_factory_mapping_is_commissioned_and_balances() {
         "{lengths:?}"
     );
 }
+
+#[test]
+fn mpc_balances_the_step_with_a_failure_every_third_cycle_on_the_lqr_fallback() {
+    let c = config(|c| {
+        c.controller.law = rig::Law::Mpc;
+        c.controller.mpc.fail_every = 3;
+    });
+    let out = run(&c, SimOptions::default());
+    assert_eq!(out.stop, StopCause::Requested, "{}", out.stop);
+    let counts = controller::telemetry::MpcCounts::of(&out.rows).expect("an MPC run");
+    assert!(counts.cycles >= 990, "{counts:?}");
+    assert_eq!(counts.failed, counts.cycles / 3, "{counts:?}");
+    assert_eq!(counts.solved + counts.failed, counts.cycles, "{counts:?}");
+    let peak_angle = max_abs(truth(&out).iter().map(|(_, _, a)| *a)).to_degrees();
+    // The LQR alone leans 1.25° into document 000's step.
+    assert!(peak_angle < 2.0, "peak |angle| {peak_angle}°");
+    let settled = truth(&out).last().map_or(0.0, |(_, x, _)| *x);
+    // The LQR alone ends 0.5 mm from the reference.
+    assert!(
+        (settled - 0.1).abs() < 0.002,
+        "cart at {settled} m after the 0.1 m step"
+    );
+}

@@ -62,7 +62,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
                     .map_err(|e| Failure::usage(anyhow::anyhow!("--telemetry {}: {e}", path.display())))?;
                 Recorder::File(FileRecorder::start(
                     std::io::BufWriter::new(file),
-                    crate::telemetry::header(&plan.state_names),
+                    crate::telemetry::header(&plan.state_names, plan.predictive.is_some()),
                 ))
             }
             None => Recorder::None,

@@ -4,7 +4,13 @@
 //! (present when the design accounts for one sample of actuation delay) and `z` the integral of
 //! the position error (LQI). The integral is frozen while the command saturates (anti-windup by
 //! conditional integration), and the command is clamped to ±U_max before it leaves.
+//!
+//! With a [`Predictive`] part the command is instead the first input of the constrained
+//! program of `design::Mpc` over the same state `[x̂ − x_ref; u_prev; z]`, solved every cycle;
+//! when it fails or reaches its iteration cap, the state feedback above gives the command of
+//! that cycle, and the cycle's [`MpcMark`] says which.
 
+use design::{Mpc, Solve};
 use nalgebra::DVector;
 
 /// Gains of the law, as designed.
@@ -18,6 +24,72 @@ pub struct Gains {
     pub integral: Option<f64>,
 }
 
+/// How the command of a cycle came about when the law is predictive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcMark {
+    /// The law did not run this cycle (enabling, swinging up, stopped).
+    Idle,
+    /// The program was solved; its first input is the command.
+    Solved { iterations: u32 },
+    /// The solver reached its iteration cap: the LQR command.
+    Capped { iterations: u32 },
+    /// The solver failed (or a failure was injected): the LQR command.
+    Failed { iterations: u32 },
+}
+
+impl MpcMark {
+    /// The name in the telemetry's `mpc` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            MpcMark::Idle => "-",
+            MpcMark::Solved { .. } => "solved",
+            MpcMark::Capped { .. } => "capped",
+            MpcMark::Failed { .. } => "failed",
+        }
+    }
+
+    /// Solver iterations spent this cycle.
+    pub fn iterations(self) -> u32 {
+        match self {
+            MpcMark::Idle => 0,
+            MpcMark::Solved { iterations }
+            | MpcMark::Capped { iterations }
+            | MpcMark::Failed { iterations } => iterations,
+        }
+    }
+}
+
+/// The predictive part of a law: the program, and which of the law's states it predicts.
+#[derive(Debug, Clone)]
+pub struct Predictive {
+    mpc: Mpc,
+    /// The program's state holds the command in flight after the plant state.
+    in_flight: bool,
+    /// The program's state ends with the integral of the position error.
+    integral: bool,
+    /// Treat every k-th solve as failed (0: never): the fallback's test hook.
+    fail_every: u32,
+    solves: u64,
+    /// Workspace: the program's state.
+    xi: DVector<f64>,
+}
+
+impl Predictive {
+    /// The predictive part over `mpc`, whose state is `[x − x_ref; u_prev if in_flight;
+    /// z if integral]`; every `fail_every`-th solve counts as failed (0: never).
+    pub fn new(mpc: Mpc, states: usize, in_flight: bool, integral: bool, fail_every: u32) -> Self {
+        let size = states + usize::from(in_flight) + usize::from(integral);
+        Predictive {
+            mpc,
+            in_flight,
+            integral,
+            fail_every,
+            solves: 0,
+            xi: DVector::zeros(size),
+        }
+    }
+}
+
 /// What the law produced this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LawOutput {
@@ -27,6 +99,8 @@ pub struct LawOutput {
     pub unsaturated: f64,
     /// The command hit ±U_max.
     pub saturated: bool,
+    /// How the predictive law came to the command (None: the law is not predictive).
+    pub mpc: Option<MpcMark>,
 }
 
 /// State feedback with integral action and saturation.
@@ -41,6 +115,8 @@ pub struct Law {
     in_flight: f64,
     /// Workspace: the state error of the latest sample.
     error: DVector<f64>,
+    /// The constrained predictive law in front of the state feedback, if any.
+    predictive: Option<Predictive>,
 }
 
 impl Law {
@@ -55,7 +131,20 @@ impl Law {
             integral: 0.0,
             in_flight: 0.0,
             error,
+            predictive: None,
         }
+    }
+
+    /// This law with the predictive part in front (the state feedback its fallback).
+    #[must_use]
+    pub fn with_predictive(mut self, predictive: Predictive) -> Self {
+        self.predictive = Some(predictive);
+        self
+    }
+
+    /// Whether the law is predictive.
+    pub fn is_predictive(&self) -> bool {
+        self.predictive.is_some()
     }
 
     /// The command for the estimate `x` and the reference state `reference`.
@@ -70,8 +159,40 @@ impl Law {
         if let Some(ki) = self.gains.integral {
             unsaturated -= ki * self.integral;
         }
+        let mut mpc = None;
+        if let Some(p) = self.predictive.as_mut() {
+            let n = error.len();
+            p.xi.rows_mut(0, n).copy_from(error);
+            let mut next = n;
+            if p.in_flight {
+                p.xi[next] = self.in_flight;
+                next += 1;
+            }
+            if p.integral {
+                p.xi[next] = self.integral;
+            }
+            p.solves += 1;
+            let injected = p.fail_every > 0 && p.solves % u64::from(p.fail_every) == 0;
+            let solve = if injected {
+                Solve::Failed { iterations: 0 }
+            } else {
+                p.mpc
+                    .solve(&p.xi, self.in_flight, reference[self.position_index])
+            };
+            mpc = Some(match solve {
+                Solve::Solved { u, iterations } => {
+                    unsaturated = u;
+                    MpcMark::Solved { iterations }
+                }
+                Solve::Capped { iterations } => MpcMark::Capped { iterations },
+                Solve::Failed { iterations } => MpcMark::Failed { iterations },
+            });
+        }
         let u = unsaturated.clamp(-self.u_max, self.u_max);
-        let saturated = u != unsaturated;
+        // The program's input sits on its bound only to the solver's tolerance.
+        let on_bound =
+            matches!(mpc, Some(MpcMark::Solved { .. })) && u.abs() >= self.u_max * (1.0 - 1e-6);
+        let saturated = u != unsaturated || on_bound;
         if self.gains.integral.is_some() && !saturated {
             self.integral += error[self.position_index] * self.sample_period_s;
         }
@@ -80,6 +201,7 @@ impl Law {
             u,
             unsaturated,
             saturated,
+            mpc,
         }
     }
 
@@ -103,6 +225,115 @@ impl Law {
 #[cfg(test)]
 mod test {
     use super::*;
+    use crate::plan::plan;
+
+    /// The plan of the default cart rig (one sample of delay) with `change` applied.
+    fn cart_plan(change: impl FnOnce(&mut rig::Config)) -> crate::plan::Plan {
+        let mut c = rig::Config::default();
+        change(&mut c);
+        c.validate().unwrap();
+        plan(&c).unwrap()
+    }
+
+    /// Feed both laws the same states; the largest difference of their commands.
+    fn largest_difference(a: &mut Law, b: &mut Law, states: &[[f64; 4]]) -> f64 {
+        let reference = DVector::from_vec(vec![0.02, 0.0, 0.0, 0.0]);
+        states
+            .iter()
+            .map(|x| {
+                let x = DVector::from_row_slice(x);
+                let (ua, ub) = (a.compute(&x, &reference), b.compute(&x, &reference));
+                assert_eq!(ua.mpc, None);
+                assert!(
+                    matches!(ub.mpc, Some(MpcMark::Solved { .. })),
+                    "{:?}",
+                    ub.mpc
+                );
+                (ua.u - ub.u).abs()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    const STATES: [[f64; 4]; 4] = [
+        [0.01, 0.0, 0.02, 0.0],
+        [-0.03, 0.05, -0.01, 0.1],
+        [0.0, -0.02, 0.005, -0.05],
+        [0.04, 0.0, 0.0, 0.0],
+    ];
+
+    #[test]
+    fn unconstrained_mpc_with_a_long_horizon_is_the_lqr() {
+        for integral in [false, true] {
+            let lqr = cart_plan(|c| c.controller.integral = integral);
+            let mpc = cart_plan(|c| {
+                c.controller.integral = integral;
+                c.controller.law = rig::Law::Mpc;
+                c.controller.mpc.horizon = 200;
+            });
+            let d = largest_difference(&mut lqr.law(), &mut mpc.law(), &STATES);
+            assert!(d < 1e-6, "integral {integral}: |u_mpc − u_lqr| up to {d}");
+        }
+    }
+
+    #[test]
+    fn an_active_input_limit_is_respected_and_marked() {
+        let plan = cart_plan(|c| {
+            c.controller.law = rig::Law::Mpc;
+            c.controller.u_max = 0.05;
+            c.controller.mpc.rate_limit_per_s = Some(2.0);
+        });
+        let mut law = plan.law();
+        let reference = DVector::zeros(4);
+        let far = DVector::from_vec(vec![0.0, 0.0, 0.1, 0.0]);
+        let first = law.compute(&far, &reference);
+        // 2 per second is 0.02 per 10 ms sample from the command in flight (0).
+        assert!((first.u.abs() - 0.02).abs() < 1e-6, "rate limit: {first:?}");
+        let mut last = first;
+        for _ in 0..5 {
+            last = law.compute(&far, &reference);
+        }
+        assert!((last.u.abs() - 0.05).abs() < 1e-6, "input limit: {last:?}");
+        assert!(
+            last.saturated,
+            "on its bound the command counts as saturated"
+        );
+        assert!(matches!(last.mpc, Some(MpcMark::Solved { .. })));
+    }
+
+    #[test]
+    fn every_kth_failure_runs_the_lqr_command() {
+        let lqr = cart_plan(|_| {});
+        let plan = cart_plan(|c| {
+            c.controller.law = rig::Law::Mpc;
+            c.controller.mpc.fail_every = 3;
+        });
+        let mut reference_law = lqr.law();
+        let mut law = plan.law();
+        let reference = DVector::zeros(4);
+        let mut failed = 0;
+        for (i, x) in STATES.iter().cycle().take(9).enumerate() {
+            let x = DVector::from_row_slice(x);
+            let out = law.compute(&x, &reference);
+            let want = reference_law.compute(&x, &reference);
+            if (i + 1) % 3 == 0 {
+                assert_eq!(
+                    out.mpc,
+                    Some(MpcMark::Failed { iterations: 0 }),
+                    "cycle {i}"
+                );
+                failed += 1;
+            } else {
+                assert!(matches!(out.mpc, Some(MpcMark::Solved { .. })), "cycle {i}");
+            }
+            assert!(
+                (out.u - want.u).abs() < 1e-6,
+                "cycle {i}: {} vs {}",
+                out.u,
+                want.u
+            );
+        }
+        assert_eq!(failed, 3);
+    }
 
     fn law(integral: Option<f64>) -> Law {
         Law::new(

@@ -20,7 +20,7 @@ use protocol::cia402::{Controlword, State, Statusword};
 
 use crate::control::enable::{self, EnableSequence};
 use crate::control::estimator::{Estimator, FiniteDifference};
-use crate::control::law::Law;
+use crate::control::law::{Law, MpcMark};
 use crate::control::reference::Reference;
 use crate::control::supervisor::{self, Limits, Observation, StopCause};
 use crate::control::swing_up::{Mode, SwingUp};
@@ -383,6 +383,8 @@ impl ControlStep {
         let stopping = stopping || cause.is_some();
 
         let mut switched = None;
+        // A predictive law marks every row; the state feedback marks none.
+        let mut mpc = self.law.is_predictive().then_some(MpcMark::Idle);
         let (u, saturated, controlword) = match self.phase {
             Phase::Enabling if !stopping => {
                 let cw = self.enable.command(self.drive_state);
@@ -390,7 +392,10 @@ impl ControlStep {
                 (0.0, false, cw)
             }
             Phase::Balancing | Phase::SwingUp if !stopping => {
-                let (u, saturated) = self.law_or_swing(&mut switched);
+                let (u, saturated, mark) = self.law_or_swing(&mut switched);
+                if let Some(mark) = mark {
+                    mpc = Some(mark);
+                }
                 (u, saturated, Controlword::enable_operation())
             }
             Phase::Identifying if !stopping => (
@@ -427,6 +432,7 @@ impl ControlStep {
                 reference: r,
                 u,
                 saturated,
+                mpc,
                 latency_us: latency.as_micros().min(u128::from(u32::MAX)) as u32,
                 phase: self.phase,
             },
@@ -435,14 +441,14 @@ impl ControlStep {
         }
     }
 
-    /// The balancing law, or the swing-up controller with its switching: command and whether
-    /// it saturated.
-    fn law_or_swing(&mut self, switched: &mut Option<Phase>) -> (f64, bool) {
+    /// The balancing law, or the swing-up controller with its switching: command, whether it
+    /// saturated, and how a predictive law came to it.
+    fn law_or_swing(&mut self, switched: &mut Option<Phase>) -> (f64, bool, Option<MpcMark>) {
         let plan = &self.plan;
         let x = &self.x;
         let Some(swing) = self.swing.as_mut() else {
             let out = self.law.compute(x, &self.reference_state);
-            return (out.u, out.saturated);
+            return (out.u, out.saturated, out.mpc);
         };
         match (self.phase, swing.update(x.as_slice())) {
             (Phase::SwingUp, Mode::Balance) => {
@@ -465,10 +471,10 @@ impl ControlStep {
             let mut upright = x.clone();
             upright[plan.angle_index] = wrap_angle(upright[plan.angle_index]);
             let out = self.law.compute(&upright, &self.reference_state);
-            (out.u, out.saturated)
+            (out.u, out.saturated, out.mpc)
         } else {
             let u = swing.command(x.as_slice());
-            (u, u.abs() >= plan.u_max)
+            (u, u.abs() >= plan.u_max, None)
         }
     }
 }

@@ -1,25 +1,27 @@
-//! Constrained linear model predictive control: the condensed quadratic program of one sample
-//! and its solution.
+//! Constrained linear model predictive control: the quadratic program of one sample and its
+//! solution.
 //!
 //! Over a horizon of N samples the inputs `U = [u₀ … u_{N−1}]` minimise
 //! `Σ_{k<N} (ξₖᵀQξₖ + R·uₖ²) + ξ_Nᵀ P ξ_N` with `ξ_{k+1} = F ξₖ + G uₖ`, P the DARE solution of
 //! (F, G, Q, R), so that without active constraints the first input is the DLQR command for any
-//! horizon. The states are eliminated (condensed form, `X = Φ ξ₀ + Γ U`): N decision variables
-//! and one slack ε ≥ 0, weighted by `slack_weight·ε²`, that softens the position constraint so
-//! that the program stays feasible from any state. Constraints: `|uₖ| ≤ u_max`,
-//! `|uₖ − uₖ₋₁| ≤ rate` (u₋₁ the command in flight) and `|pₖ + offset| ≤ limit + ε` on one state
-//! p of every predicted ξ₁ … ξ_N.
+//! horizon. The program is sparse: the predicted states are variables beside the inputs, tied by
+//! the model as equalities, so its size grows with N and not with N² (a horizon of 1–2 s, which
+//! a pendulum at its travel limit needs to see its way back, stays cheap). One slack ε ≥ 0,
+//! weighted by `slack_weight·ε²`, softens the position constraint so that the program stays
+//! feasible from any state. Constraints: `|uₖ| ≤ u_max`, `|uₖ − uₖ₋₁| ≤ rate` (u₋₁ the command
+//! in flight) and `|pₖ + offset| ≤ limit + ε` on one state p of every predicted ξ₁ … ξ_N.
 //!
 //! # Solver
 //!
 //! Clarabel (interior point, pure Rust, Apache-2.0): it builds on a fresh machine with cargo
-//! alone and solves this program (N = 30, 4–5 states, 120–180 inequalities) in 8–15 iterations,
-//! about 0.1–0.2 ms on the development machine. Its warm start is the data update: the solver
-//! and the symbolic factorisation of its KKT system are kept from sample to sample and only q
-//! and b are rewritten (an interior-point method gains little from a primal starting point,
-//! which Clarabel does not take). The alternatives: OSQP (ADMM, warm-starts from a primal-dual
-//! point) builds its bundled C library with CMake, a system package a fresh machine lacks;
-//! `quadprog` (Goldfarb–Idnani, pure Rust) is a 0.0.x release of one author with no warm start.
+//! alone and solves this program (N = 30, 5 states: 181 variables, 150 equalities, 121
+//! inequalities) in 9–12 iterations, about 0.3 ms on the development machine (N = 100: 3 ms).
+//! Its warm start is the data update: the solver and the symbolic factorisation of its KKT
+//! system are kept from sample to sample and only b is rewritten (an interior-point method
+//! gains little from a primal starting point, which Clarabel does not take). The alternatives:
+//! OSQP (ADMM, warm-starts from a primal-dual point) builds its bundled C library with CMake, a
+//! system package a fresh machine lacks; `quadprog` (Goldfarb–Idnani, pure Rust) is a 0.0.x
+//! release of one author with no warm start.
 //!
 //! The compute budget is an iteration cap, not a time limit: the solve is deterministic. Never
 //! reads a clock for its result (Clarabel keeps wall-clock timers for its own report, which
@@ -73,7 +75,8 @@ pub struct Mpc {
     /// Rows of the rate constraints and of the position constraints in `constraints`.
     rate_row: usize,
     position_row: usize,
-    /// The cost's linear term (zero) and the constraints' right-hand side.
+    /// The cost's linear term (zero: the reference enters through ξ₀) and the constraints'
+    /// right-hand side.
     q: Vec<f64>,
     b: Vec<f64>,
     /// Workspace: `F·ξ₀`.

@@ -47,6 +47,9 @@ pub struct Args {
     /// Integral action on the position (LQI).
     #[arg(long)]
     pub integral: bool,
+    /// Balancing law: `lqr` or `mpc` (constrained, `[controller.mpc]`).
+    #[arg(long, value_parser = ["lqr", "mpc"])]
+    pub law: Option<String>,
     /// Constant offset of the emulated drive's velocity demand, in m/s
     /// (sets `truth.cart.velocity_bias_m_s`).
     #[arg(long, value_name = "M_S")]
@@ -144,6 +147,13 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
     }
     if args.integral {
         config.controller.integral = true;
+    }
+    if let Some(law) = &args.law {
+        config.controller.law = if law == "mpc" {
+            rig::Law::Mpc
+        } else {
+            rig::Law::Lqr
+        };
     }
     if let Some(b) = args.bias {
         config.truth.cart.velocity_bias_m_s = Some(b);
@@ -266,6 +276,11 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         "gain_integral": outcome.plan.gains.integral,
         "summary": outcome.summary,
     });
+    let mpc = controller::telemetry::MpcCounts::of(&outcome.rows);
+    let mut summary_json = summary_json;
+    if let Some(m) = &mpc {
+        summary_json["mpc"] = serde_json::json!(m);
+    }
     write("summary.json", &|w| writeln!(w, "{:#}", summary_json))?;
     if args.json {
         println!("{summary_json:#}");
@@ -307,6 +322,9 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             outcome.bus_load * 100.0
         );
         println!("{}", outcome.summary);
+        if let Some(m) = &mpc {
+            println!("{m}");
+        }
         println!(
             "wrote {}, {}{}",
             telemetry.display(),
