@@ -424,3 +424,18 @@ fn bad_arguments_exit_2_naming_the_value() {
         assert_eq!(stderr.lines().count(), 1, "{stderr}");
     }
 }
+
+#[test]
+fn the_region_runs_take_the_studys_law() {
+    let base = rig::Config::default();
+    let mpc = RoaOptions {
+        law: rig::Law::Mpc,
+        ..coarse(StudyPlant::Rotary, vec![10.0])
+    };
+    let c = study::roa_config(&base, &mpc, 10.0).unwrap();
+    assert_eq!(c.controller.law, rig::Law::Mpc);
+    let plan = controller::plan::plan(&c).unwrap();
+    assert!(plan.law().is_predictive());
+    let c = study::roa_config(&base, &coarse(StudyPlant::Rotary, vec![10.0]), 10.0).unwrap();
+    assert_eq!(c.controller.law, rig::Law::Lqr);
+}

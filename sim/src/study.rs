@@ -669,6 +669,8 @@ pub fn delay(base: &rig::Config) -> Result<Vec<DelayRow>, StudyError> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RoaOptions {
     pub plant: StudyPlant,
+    /// The balancing law of every run (`controller.law`).
+    pub law: rig::Law,
     /// Saturation levels ±U_max to study (controller and actuator), in V.
     pub u_max: Vec<f64>,
     /// Simulated duration of every run, in s.
@@ -698,6 +700,7 @@ impl Default for RoaOptions {
     fn default() -> Self {
         RoaOptions {
             plant: StudyPlant::Cart,
+            law: rig::Law::Lqr,
             u_max: vec![2.0, 5.0, 10.0],
             duration_s: 6.0,
             angle_limit_deg: 90.0,
@@ -898,8 +901,8 @@ pub fn judge(outcome: &SimOutcome, value: f64, within_deg: f64, window_s: f64) -
 }
 
 /// The configuration of the region-of-attraction runs at saturation `u_max`: the plant at rest
-/// upright, no steps and no kicks, the study's angle limit, the controller and the actuator
-/// saturating at ±`u_max`.
+/// upright, no steps and no kicks, the study's law and angle limit, the controller and the
+/// actuator saturating at ±`u_max`.
 ///
 /// # Errors
 /// The derived configuration is invalid.
@@ -917,6 +920,7 @@ pub fn roa_config(
     s.initial_angle_deg = 0.0;
     s.initial_position = 0.0;
     c.controller.swing_up = false;
+    c.controller.law = options.law;
     c.controller.angle_limit_deg = options.angle_limit_deg;
     c.controller.u_max = u_max;
     match options.plant {

@@ -85,6 +85,12 @@ pub struct RoaArgs {
     /// Plant: `cart` (document 000) or `rotary` (document 001).
     #[arg(long, value_parser = ["cart", "rotary"], default_value = "cart")]
     pub plant: String,
+    /// Balancing law: `lqr`, or `mpc` (constrained: `[controller.mpc]` of the configuration).
+    #[arg(long, value_parser = ["lqr", "mpc"], default_value = "lqr")]
+    pub law: String,
+    /// Prediction horizon of the MPC, in samples (default: `controller.mpc.horizon`).
+    #[arg(long, value_name = "N")]
+    pub horizon: Option<usize>,
     /// Saturation levels ±U_max, in V (comma-separated).
     #[arg(
         long,
@@ -382,9 +388,17 @@ fn delay_panels(rows: &[DelayRow]) -> Vec<Panel> {
 
 fn roa(args: RoaArgs) -> Result<String, Failure> {
     check_plot_path(args.plot.as_deref())?;
-    let base = load_config(args.common.config.as_deref())?;
+    let mut base = load_config(args.common.config.as_deref())?;
+    if let Some(n) = args.horizon {
+        base.controller.mpc.horizon = n;
+    }
     let options = RoaOptions {
         plant: plant(&args.plant),
+        law: if args.law == "mpc" {
+            rig::Law::Mpc
+        } else {
+            rig::Law::Lqr
+        },
         u_max: args.u_max.clone(),
         duration_s: args.duration,
         angle_limit_deg: args.angle_limit,
@@ -403,6 +417,7 @@ fn roa(args: RoaArgs) -> Result<String, Failure> {
         let json = serde_json::json!({
             "study": "roa",
             "plant": options.plant,
+            "law": options.law,
             "duration_s": options.duration_s,
             "angle_limit_deg": options.angle_limit_deg,
             "recovered_within_deg": options.recovered_within_deg,
@@ -435,9 +450,13 @@ pub fn roa_table(options: &RoaOptions, rows: &[RoaRow]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "controller study roa: {} plant; recovered = ran {} s to the end and |true angle| ≤ {}° \
-         over the last {} s",
+        "controller study roa: {} plant, {} law; recovered = ran {} s to the end and |true angle| \
+         ≤ {}° over the last {} s",
         options.plant.name(),
+        match options.law {
+            rig::Law::Lqr => "LQR",
+            rig::Law::Mpc => "MPC",
+        },
         options.duration_s,
         options.recovered_within_deg,
         options.final_window_s
