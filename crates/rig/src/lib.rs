@@ -1369,6 +1369,23 @@ mod test {
             Config::from_toml_str("[scenario.bus_faults]\ndrop_probability = 1.5\n").unwrap_err();
         assert!(err.0.contains("drop_probability = 1.5"), "{err}");
     }
+
+    #[test]
+    fn the_mpc_table_is_checked_by_key() {
+        let c = Config::from_toml_str("[controller]\nlaw = \"mpc\"\n").unwrap();
+        assert_eq!(c.controller.law, Law::Mpc);
+        assert_eq!(c.controller.mpc, MpcConfig::default());
+        assert_eq!(c.controller.mpc.position_limit_or(0.45), 0.9 * 0.45);
+        for (toml, named) in [
+            ("horizon = 0", "controller.mpc.horizon = 0"),
+            ("max_iterations = 0", "controller.mpc.max_iterations = 0"),
+            ("rate_limit_per_s = -1.0", "controller.mpc.rate_limit_per_s = -1"),
+            ("position_limit = 0.0", "controller.mpc.position_limit = 0"),
+        ] {
+            let err = Config::from_toml_str(&format!("[controller.mpc]\n{toml}\n")).unwrap_err();
+            assert!(err.0.contains(named), "{toml}: {err}");
+        }
+    }
 }
 
 #[cfg(test)]
