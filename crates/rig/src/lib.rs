@@ -1379,7 +1379,10 @@ mod test {
         for (toml, named) in [
             ("horizon = 0", "controller.mpc.horizon = 0"),
             ("max_iterations = 0", "controller.mpc.max_iterations = 0"),
-            ("rate_limit_per_s = -1.0", "controller.mpc.rate_limit_per_s = -1"),
+            (
+                "rate_limit_per_s = -1.0",
+                "controller.mpc.rate_limit_per_s = -1",
+            ),
             ("position_limit = 0.0", "controller.mpc.position_limit = 0"),
         ] {
             let err = Config::from_toml_str(&format!("[controller.mpc]\n{toml}\n")).unwrap_err();
