@@ -64,7 +64,13 @@ vcan_test!(
     |dir| {
         let base = base_profile();
         // 1. The experiment: the emulators run the truth with the pendulum hanging.
-        let hanging = format!("{TRUTH}\n[scenario]\ninitial_angle_deg = 180.0\n");
+        // The drive publishes the true state at the physics rate here, whatever the VM's
+        // profile says: the encoders extrapolate a state published every tenth step with its
+        // velocity, which lags the servo's accelerations by up to 10 ms and reads as dead time
+        // (17.8 ms where the rig has 10) taken from T (21.1 ms where the rig has 25).
+        let hanging = format!(
+            "{TRUTH}\n[scenario]\ninitial_angle_deg = 180.0\n[drive]\nplant_state_every = 1\n"
+        );
         let mut rig = Rig::new(
             dir,
             RigSpec {

@@ -136,19 +136,15 @@ vcan_test!(
                 "python-canopen did not remap node {node}:\n{out}"
             );
         }
+        // candump stamps frames with the realtime clock: what comes after this is the
+        // controller's.
+        let booted = rig::wall_now();
         rig.start_controller();
         rig.wait_balancing();
         rig.hold(Duration::from_secs(5), &rig::ALL);
         let recording = rig.stop();
         let log = &recording.control;
         // The vendor tool changed what the catalogue needs, and the controller wrote it back.
-        // The controller's boot begins by reading the drive's device type (0x1000), which the
-        // tool never reads.
-        let booted = log
-            .with_id(0x600 + u16::from(nodes.drive))
-            .find(|r| r.data.len() == 8 && r.data[0] == 0x40 && r.data[1..4] == [0x00, 0x10, 0])
-            .map(|r| r.time)
-            .expect("the controller never read the drive's device type");
         for (node, object) in [
             (nodes.drive, 0x1600),
             (nodes.drive, 0x1A00),

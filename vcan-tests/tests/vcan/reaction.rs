@@ -39,8 +39,12 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
     let ts = 10_000.0;
     for pair in syncs.windows(2) {
         let (a, b) = (pair[0], pair[1]);
+        // In f64: a frame stamped before the one logged ahead of it must not panic.
+        let us = |later: Duration, earlier: Duration| {
+            (later.as_secs_f64() - earlier.as_secs_f64()) * 1e6
+        };
         out.sync_error
-            .push(((window[b].time - window[a].time).as_secs_f64() * 1e6 - ts).abs());
+            .push((us(window[b].time, window[a].time) - ts).abs());
         let cycle = &window[a + 1..b];
         let last_encoder = nodes
             .encoder_tpdos()
@@ -53,8 +57,7 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
             .iter()
             .find(|r| r.id as u16 == nodes.drive_rpdo1())
         {
-            out.reaction
-                .push((command.time - cycle[last].time).as_secs_f64() * 1e6);
+            out.reaction.push(us(command.time, cycle[last].time));
         }
     }
     out
@@ -75,6 +78,12 @@ vcan_test!(
         let nodes = rig.spec.nodes;
         let mut windows = Vec::new();
         for round in 0..ROUNDS {
+            if round > 0 {
+                // The pendulum fell when the last controller stopped: a fresh plant, upright.
+                rig.start_drive();
+                rig.start_encoders();
+                std::thread::sleep(Duration::from_millis(500));
+            }
             let started = rig::wall_now();
             rig.start_controller();
             // This round's enabling (the log still holds the last round's).
