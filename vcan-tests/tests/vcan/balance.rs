@@ -4,11 +4,11 @@
 
 use std::time::Duration;
 
-use vcan_tests::canopen::{position_value, truth};
+use vcan_tests::canopen::position_value;
 use vcan_tests::configs;
 use vcan_tests::rig::{self, ALL, Rig, RigSpec};
 
-use crate::util::{assert_exit, secs};
+use crate::util::{assert_exit, assert_final_cart, assert_peak_angle, secs, truth_between};
 
 const UPRIGHT: Duration = Duration::from_secs(30);
 const STEP_M: f64 = 0.1;
@@ -55,28 +55,9 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
     let recording = rig.stop();
 
     let enabled = rig::enabled_at(&recording.control, &nodes).expect("operation enabled");
-    let states: Vec<_> = truth(&recording.plant)
-        .into_iter()
-        .filter(|t| t.time >= enabled && t.time < stopped_at)
-        .collect();
-    assert!(states.len() > 1000, "only {} plant states", states.len());
+    let states = truth_between(&recording.plant, enabled, stopped_at, 1000);
     let start_m = states[0].cart_m();
-
-    let worst = states
-        .iter()
-        .max_by(|a, b| a.angle_deg().abs().total_cmp(&b.angle_deg().abs()))
-        .unwrap();
-    eprintln!(
-        "[balance] peak |angle| {:.3}° at t = {:.2} s",
-        worst.angle_deg().abs(),
-        secs(t0, worst.time)
-    );
-    assert!(
-        worst.angle_deg().abs() <= ANGLE_LIMIT_DEG,
-        "pendulum at {:.2}° at t = {:.2} s (limit ±{ANGLE_LIMIT_DEG}°)",
-        worst.angle_deg(),
-        secs(t0, worst.time)
-    );
+    assert_peak_angle("balance", &states, t0, ANGLE_LIMIT_DEG);
 
     // Upright phase: the cart stays near where it started.
     let upright: Vec<_> = states
@@ -100,27 +81,7 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
     );
 
     // The step: the cart ends within 5 mm of start + 0.1 m.
-    let target = start_m + STEP_M;
-    let last_second: Vec<f64> = states
-        .iter()
-        .filter(|t| t.time + Duration::from_secs(1) >= end && t.time < end)
-        .map(|t| t.cart_m())
-        .collect();
-    assert!(!last_second.is_empty(), "no plant state in the last second");
-    let final_m = last_second.iter().sum::<f64>() / last_second.len() as f64;
-    eprintln!(
-        "[balance] final cart {:.2} mm, target {:.2} mm, error {:+.2} mm",
-        final_m * 1e3,
-        target * 1e3,
-        (final_m - target) * 1e3
-    );
-    assert!(
-        (final_m - target).abs() <= FINAL_TOLERANCE_M,
-        "cart ended at {:.2} mm, {:.2} mm from the target {:.2} mm",
-        final_m * 1e3,
-        (final_m - target).abs() * 1e3,
-        target * 1e3
-    );
+    let final_m = assert_final_cart("balance", &states, end, start_m + STEP_M, FINAL_TOLERANCE_M);
     let moved = states
         .iter()
         .find(|t| t.cart_m() - start_m > STEP_M / 2.0)

@@ -5,20 +5,15 @@
 use std::time::Duration;
 
 use vcan_tests::candump::{Log, Record};
-use vcan_tests::canopen::{NMT, SYNC, truth};
+use vcan_tests::canopen::{NMT, SYNC};
 use vcan_tests::capture::Candump;
 use vcan_tests::gateway::Gateway;
 use vcan_tests::rig::{self, ALL, Rig, RigSpec};
 
+use crate::util::{assert_peak_angle, quantiles, truth_between};
+
 const BALANCE: Duration = Duration::from_secs(10);
 const ANGLE_LIMIT_DEG: f64 = 5.0;
-
-/// The gateway's latency in one direction, µs: p50, p99, max and the count.
-fn hop_us(pairs: &mut [f64]) -> (f64, f64, f64, usize) {
-    pairs.sort_by(f64::total_cmp);
-    let at = |q: f64| pairs[((pairs.len() - 1) as f64 * q).round() as usize];
-    (at(0.5), at(0.99), at(1.0), pairs.len())
-}
 
 /// For every frame on `from` the time until the same frame (identifier and data) appears on
 /// `to`, within 50 ms; frames never seen there are counted apart.
@@ -62,20 +57,8 @@ vcan_test!(
         let near = near.stop();
         drop(gateway);
 
-        let states: Vec<_> = truth(&recording.plant)
-            .into_iter()
-            .filter(|t| t.time >= enabled && t.time < stopped_at)
-            .collect();
-        assert!(states.len() > 500, "only {} plant states", states.len());
-        let worst = states
-            .iter()
-            .map(|t| t.angle_deg().abs())
-            .fold(0.0, f64::max);
-        eprintln!("[gateway] balanced {BALANCE:?}: peak |angle| {worst:.3}°");
-        assert!(
-            worst <= ANGLE_LIMIT_DEG,
-            "pendulum at {worst:.2}° behind the gateway (limit ±{ANGLE_LIMIT_DEG}°)"
-        );
+        let states = truth_between(&recording.plant, enabled, stopped_at, 500);
+        assert_peak_angle("gateway", &states, enabled, ANGLE_LIMIT_DEG);
 
         // The controller's frames come out of the pair (vxcan0) and go onto vcan0; the nodes'
         // frames go the other way.
@@ -107,7 +90,8 @@ vcan_test!(
             ("controller → bus", &mut out_us, out_lost),
             ("bus → controller", &mut in_us, in_lost),
         ] {
-            let (p50, p99, max, n) = hop_us(delays);
+            let n = delays.len();
+            let (p50, p99, max) = quantiles(delays);
             eprintln!(
                 "[gateway] hop {what}: p50 {p50:.0} µs, p99 {p99:.0} µs, max {max:.0} µs \
                  ({n} frames, {lost} not seen on the other side)"

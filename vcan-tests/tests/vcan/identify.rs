@@ -9,11 +9,10 @@
 use std::time::Duration;
 
 use vcan_tests::TestDir;
-use vcan_tests::canopen::truth;
 use vcan_tests::process::{Proc, run_ok};
 use vcan_tests::rig::{self, BASE_PROFILE_VAR, DRIVE, ENCODERS, Rig, RigSpec, layered_config};
 
-use crate::util::{assert_exit, secs, tail};
+use crate::util::{assert_exit, assert_final_cart, assert_peak_angle, tail, truth_between};
 
 /// The emulated rig: document 000's model with this truth.
 const TRUTH: &str = "
@@ -198,45 +197,15 @@ fn balance_with_the_overlay(identified: &std::path::Path) {
     );
 
     let enabled = rig::enabled_at(&recording.control, &nodes).expect("operation enabled");
-    let states: Vec<_> = truth(&recording.plant)
-        .into_iter()
-        .filter(|t| t.time >= enabled && t.time < stopped_at)
-        .collect();
-    assert!(states.len() > 100, "only {} plant states", states.len());
+    let states = truth_between(&recording.plant, enabled, stopped_at, 100);
     let start_m = states[0].cart_m();
-    let worst = states
-        .iter()
-        .max_by(|a, b| a.angle_deg().abs().total_cmp(&b.angle_deg().abs()))
-        .unwrap();
-    eprintln!(
-        "[identify] overlay run: peak |angle| {:.3}° at t = {:.2} s",
-        worst.angle_deg().abs(),
-        secs(enabled, worst.time)
-    );
-    assert!(
-        worst.angle_deg().abs() <= ANGLE_LIMIT_DEG,
-        "pendulum at {:.2}° (limit ±{ANGLE_LIMIT_DEG}°)",
-        worst.angle_deg()
-    );
-    let last_second: Vec<f64> = states
-        .iter()
-        .filter(|t| t.time + Duration::from_secs(1) >= end && t.time < end)
-        .map(|t| t.cart_m())
-        .collect();
-    assert!(!last_second.is_empty(), "no plant state in the last second");
-    let final_m = last_second.iter().sum::<f64>() / last_second.len() as f64;
-    let target = start_m + STEP_M;
-    eprintln!(
-        "[identify] overlay run: final cart {:.2} mm, target {:.2} mm, error {:+.2} mm",
-        final_m * 1e3,
-        target * 1e3,
-        (final_m - target) * 1e3
-    );
-    assert!(
-        (final_m - target).abs() <= FINAL_TOLERANCE_M,
-        "cart ended {:.2} mm from the target (±{} mm)",
-        (final_m - target).abs() * 1e3,
-        FINAL_TOLERANCE_M * 1e3
+    assert_peak_angle("identify overlay run", &states, enabled, ANGLE_LIMIT_DEG);
+    assert_final_cart(
+        "identify overlay run",
+        &states,
+        end,
+        start_m + STEP_M,
+        FINAL_TOLERANCE_M,
     );
     for name in [DRIVE, ENCODERS] {
         assert_exit(&recording, name, 0);

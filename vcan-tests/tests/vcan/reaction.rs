@@ -12,6 +12,8 @@ use vcan_tests::env::program;
 use vcan_tests::process::run_ok;
 use vcan_tests::rig::{self, CONTROLLER, Rig, RigSpec};
 
+use crate::util::quantiles;
+
 /// How long each loop runs per round.
 const RUN: Duration = Duration::from_secs(15);
 const ROUNDS: usize = 2;
@@ -61,12 +63,6 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
         }
     }
     out
-}
-
-fn quantiles(values: &mut [f64]) -> (f64, f64, f64) {
-    values.sort_by(f64::total_cmp);
-    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
-    (at(0.5), at(0.99), at(1.0))
 }
 
 vcan_test!(

@@ -18,6 +18,7 @@ use std::process::ExitStatus;
 use std::time::Duration;
 
 use vcan_tests::candump::{Log, Record};
+use vcan_tests::canopen::{TruthSample, truth};
 use vcan_tests::rig::Recording;
 
 /// Panic unless program `name` of `recording` exited with `code`.
@@ -55,4 +56,81 @@ pub fn around(log: &Log, time: Duration, span: Duration) -> String {
 /// Seconds between two log times, signed, for messages.
 pub fn secs(from: Duration, to: Duration) -> f64 {
     to.as_secs_f64() - from.as_secs_f64()
+}
+
+/// The plant link's ground truth in `[from, to)`; at least `min` states.
+///
+/// # Panics
+/// Fewer states than `min`.
+pub fn truth_between(plant: &Log, from: Duration, to: Duration, min: usize) -> Vec<TruthSample> {
+    let states: Vec<_> = truth(plant)
+        .into_iter()
+        .filter(|t| t.time >= from && t.time < to)
+        .collect();
+    assert!(states.len() >= min, "only {} plant states", states.len());
+    states
+}
+
+/// Print the largest |angle| of `states` (times from `t0`) under `tag` and panic beyond
+/// `limit_deg`; returns it.
+pub fn assert_peak_angle(tag: &str, states: &[TruthSample], t0: Duration, limit_deg: f64) -> f64 {
+    let worst = states
+        .iter()
+        .max_by(|a, b| a.angle_deg().abs().total_cmp(&b.angle_deg().abs()))
+        .expect("plant states");
+    let peak = worst.angle_deg().abs();
+    let at = secs(t0, worst.time);
+    eprintln!("[{tag}] peak |angle| {peak:.3}° at t = {at:.2} s");
+    assert!(
+        peak <= limit_deg,
+        "[{tag}] pendulum at {:.2}° at t = {at:.2} s (limit ±{limit_deg}°)",
+        worst.angle_deg()
+    );
+    peak
+}
+
+/// Print the mean cart position over the second before `end` against `target` under `tag`,
+/// and panic beyond `tolerance_m`; returns it.
+pub fn assert_final_cart(
+    tag: &str,
+    states: &[TruthSample],
+    end: Duration,
+    target: f64,
+    tolerance_m: f64,
+) -> f64 {
+    let last_second: Vec<f64> = states
+        .iter()
+        .filter(|t| t.time + Duration::from_secs(1) >= end && t.time < end)
+        .map(|t| t.cart_m())
+        .collect();
+    assert!(
+        !last_second.is_empty(),
+        "[{tag}] no plant state in the last second"
+    );
+    let final_m = last_second.iter().sum::<f64>() / last_second.len() as f64;
+    eprintln!(
+        "[{tag}] final cart {:.2} mm, target {:.2} mm, error {:+.2} mm",
+        final_m * 1e3,
+        target * 1e3,
+        (final_m - target) * 1e3
+    );
+    assert!(
+        (final_m - target).abs() <= tolerance_m,
+        "[{tag}] cart ended at {:.2} mm, {:.2} mm from the target {:.2} mm",
+        final_m * 1e3,
+        (final_m - target).abs() * 1e3,
+        target * 1e3
+    );
+    final_m
+}
+
+/// The median, 99th percentile and largest of `values` (sorted in place).
+///
+/// # Panics
+/// `values` is empty.
+pub fn quantiles(values: &mut [f64]) -> (f64, f64, f64) {
+    assert!(!values.is_empty(), "no values");
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99), at(1.0))
 }
