@@ -160,13 +160,36 @@ vcan_test!(
                 by_tool > 0,
                 "the tool never wrote 0x{object:04X} of node {node}"
             );
+            // A node the controller reset (NMT reset communication) is back at its power-on
+            // parameters, the catalogue's: nothing left to write. That happens when the
+            // controller's boot timer fires before it has read the heartbeats already queued
+            // for it (a stalled start in the emulated VM).
+            let reset = log
+                .with_id(0x000)
+                .any(|r| r.time >= booted && r.data == [0x82, node]);
             assert!(
-                by_controller > 0,
+                by_controller > 0 || reset,
                 "the controller did not write 0x{object:04X} of node {node} back"
             );
         }
-        // Balancing with the catalogue's layout: the drive's RPDO1 frames decode as its command.
+        // Whichever way: the layout on the bus is the catalogue's once the loop runs. The
+        // drive's TPDO1 carries statusword and velocity actual (6 bytes, not the tool's 2), and
+        // each encoder answers every SYNC (not the tool's 50 ms timer).
         let enabled = rig::enabled_at(log, &nodes).expect("operation enabled");
+        let after = |id: u16| log.with_id(id).filter(move |r| r.time > enabled);
+        assert!(
+            after(nodes.drive_tpdo1()).all(|r| r.data.len() == 6),
+            "a drive TPDO1 after enabling is not the catalogue's 6 bytes"
+        );
+        let syncs = after(vcan_tests::canopen::SYNC).count();
+        for id in nodes.encoder_tpdos() {
+            let frames = after(id).count();
+            assert!(
+                frames * 10 >= syncs * 9,
+                "encoder TPDO 0x{id:03X}: {frames} frames for {syncs} SYNCs after enabling"
+            );
+        }
+        // Balancing with the catalogue's layout: the drive's RPDO1 frames decode as its command.
         let commands = log
             .with_id(nodes.drive_rpdo1())
             .filter(|r| r.time > enabled)
