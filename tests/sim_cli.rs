@@ -152,3 +152,19 @@ fn print_config_round_trips() {
     let parsed = rig::Config::from_toml_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
     assert_eq!(parsed, rig::Config::default());
 }
+
+#[test]
+fn a_truth_setting_without_a_value_is_a_usage_error_in_sim_and_identify() {
+    for args in [
+        &["sim", "--truth", "cart.servo_gain"][..],
+        &["identify", "--sim", "--truth", "cart.servo_gain"][..],
+    ] {
+        let out = controller(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("--truth \"cart.servo_gain\": expected KEY=VALUE"),
+            "{args:?}: {stderr}"
+        );
+    }
+}

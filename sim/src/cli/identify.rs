@@ -38,15 +38,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     }
     let mut config = load_config(args.bus.config.as_deref())?;
     bus_identify::apply_plant(&args.bus, &mut config)?;
-    for setting in &args.truth {
-        let (key, value) = setting.split_once('=').ok_or_else(|| {
-            Failure::usage(anyhow::anyhow!("--truth {setting:?}: expected KEY=VALUE"))
-        })?;
-        config
-            .truth
-            .set(key.trim(), value.trim())
-            .map_err(|e| Failure::usage(anyhow::anyhow!("--truth {setting}: {e}")))?;
-    }
+    super::apply_truth(&mut config, &args.truth)?;
     if let Some(n) = args.noise {
         config.encoders.cart_noise_counts = n;
         config.encoders.pendulum_noise_counts = n;

@@ -165,15 +165,7 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
     if let Some(g) = args.gain_factor {
         config.truth.cart.servo_gain = Some(config.plant.cart.servo_gain * g);
     }
-    for setting in &args.truth {
-        let (key, value) = setting.split_once('=').ok_or_else(|| {
-            Failure::usage(anyhow::anyhow!("--truth {setting:?}: expected KEY=VALUE"))
-        })?;
-        config
-            .truth
-            .set(key.trim(), value.trim())
-            .map_err(|e| Failure::usage(anyhow::anyhow!("--truth {setting}: {e}")))?;
-    }
+    super::apply_truth(config, &args.truth)?;
     if args.swing_up {
         config.controller.swing_up = true;
         if args.initial_angle.is_none() {
