@@ -213,6 +213,9 @@ pub struct Master<F> {
     setup: Option<run::Setup>,
     /// A stop was requested before the run started.
     stop_requested: bool,
+    /// A frame handed over by [`Master::receive`] completed the cycle's inputs: the next
+    /// timers compute the command.
+    compute_pending: bool,
     out: Out<F>,
 }
 
@@ -254,6 +257,7 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
             )),
             setup: Some(run::Setup::new(config, plan, &options, ids)),
             stop_requested: false,
+            compute_pending: false,
             out: Out {
                 actions: Vec::new(),
                 frames: Vec::new(),
@@ -281,6 +285,21 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
 
     /// Handle `frame`, received at `t`; then the timers due at `t`.
     pub fn handle(&mut self, t: Duration, frame: &F) -> Actions<'_, F> {
+        self.deliver(t, frame);
+        self.timers(t);
+        self.take()
+    }
+
+    /// Handle `frame`, received at `t`, leaving the timers to the next [`Master::handle`] or
+    /// [`Master::poll`]: for a shell that hands over every frame that arrived while it was not
+    /// running before it lets the timers act on the time that passed.
+    pub fn receive(&mut self, t: Duration, frame: &F) -> Actions<'_, F> {
+        self.deliver(t, frame);
+        self.take()
+    }
+
+    /// `frame`, received at `t`, to the node table, the SDO client and the stage.
+    fn deliver(&mut self, t: Duration, frame: &F) {
         let s = &mut self.shared;
         let message = s.rx.classify(&s.cat, frame);
         let event = s.table.observe(t, &message);
@@ -300,23 +319,20 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
                     _ => boot.on_event(t, event, &s.table, &mut s.sdo, &mut out.frames),
                 };
                 self.advance(t, progress);
-                self.timers(t, false);
             }
             Stage::Run(run) => {
                 if let Some(done) = done {
                     run.on_done(t, &done, s, out);
                 }
-                let compute_now = run.on_frame(t, &message, event, s, out);
-                self.timers(t, compute_now);
+                self.compute_pending |= run.on_frame(t, &message, event, s, out);
             }
             Stage::Ended => {}
         }
-        self.take()
     }
 
     /// Run the timers due at `t`.
     pub fn poll(&mut self, t: Duration) -> Actions<'_, F> {
-        self.timers(t, false);
+        self.timers(t);
         self.take()
     }
 
@@ -326,7 +342,7 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
         match &mut self.stage {
             Stage::Run(run) => {
                 run.stop_for(StopCause::Requested, "stop requested", &mut self.out);
-                self.timers(t, false);
+                self.timers(t);
             }
             Stage::Boot(_) => self.stop_requested = true,
             Stage::Ended => {}
@@ -338,7 +354,7 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
     /// the bus is gone for good); then the timers due at `t`.
     pub fn recv_failed(&mut self, t: Duration, error: bus::Error) -> Actions<'_, F> {
         self.bus_failed(t, error, "bus failure: safe stop");
-        self.timers(t, false);
+        self.timers(t);
         self.take()
     }
 
@@ -381,7 +397,8 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
     }
 
     /// The timers at `t`: our heartbeat, then the stage's.
-    fn timers(&mut self, t: Duration, compute_now: bool) {
+    fn timers(&mut self, t: Duration) {
+        let compute_now = std::mem::take(&mut self.compute_pending);
         if matches!(self.stage, Stage::Ended) {
             return;
         }

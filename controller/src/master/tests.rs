@@ -634,6 +634,35 @@ fn balancing_starts_once_the_drive_is_enabled_and_both_encoders_reported() {
 }
 
 #[test]
+fn frames_received_without_the_timers_compute_the_command_at_the_next_poll() {
+    let mut b = Bench::new(|_, _| {});
+    b.balancing();
+    let commands = b.commands().len();
+    b.run_to(b.master.next_deadline().unwrap());
+    b.after(ms(1));
+    let s = b.config.catalogue.scaling;
+    let frames = [
+        Message::CartEncoder {
+            position: s.cart_encoder.floor_counts(0.0) as i32,
+        },
+        Message::PendulumEncoder {
+            position: s.pendulum_encoder.floor_counts(0.01) as i32,
+        },
+    ]
+    .map(|m| b.config.catalogue.encode(&m).unwrap());
+    for frame in &frames {
+        let actions: Vec<_> = b.master.receive(b.t, frame).collect();
+        b.take(actions);
+    }
+    // Both encoders are in, but the command waits for the timers.
+    assert_eq!(b.commands().len(), commands);
+    let actions: Vec<_> = b.master.poll(b.t).collect();
+    b.take(actions);
+    assert_eq!(b.commands().len(), commands + 1);
+    assert_eq!(b.commands().last().unwrap().0, b.t);
+}
+
+#[test]
 fn an_encoder_still_pre_operational_while_enabling_is_started_again() {
     let mut b = Bench::new(|_, _| {});
     b.boot();

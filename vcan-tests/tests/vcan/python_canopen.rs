@@ -144,6 +144,15 @@ vcan_test!(
         rig.hold(Duration::from_secs(5), &rig::ALL);
         let recording = rig.stop();
         let log = &recording.control;
+        // A node the controller reset would be back at its power-on parameters with nothing
+        // left to write: the controller reads every heartbeat that waited through a stalled
+        // start before its boot timers act.
+        let resets: Vec<_> = log
+            .with_id(0x000)
+            .filter(|r| r.time >= booted && r.data.first() == Some(&0x82))
+            .map(|r| r.data.clone())
+            .collect();
+        assert!(resets.is_empty(), "the controller reset nodes: {resets:?}");
         // The vendor tool changed what the catalogue needs, and the controller wrote it back.
         for (node, object) in [
             (nodes.drive, 0x1600),
@@ -160,19 +169,12 @@ vcan_test!(
                 by_tool > 0,
                 "the tool never wrote 0x{object:04X} of node {node}"
             );
-            // A node the controller reset (NMT reset communication) is back at its power-on
-            // parameters, the catalogue's: nothing left to write. That happens when the
-            // controller's boot timer fires before it has read the heartbeats already queued
-            // for it (a stalled start in the emulated VM).
-            let reset = log
-                .with_id(0x000)
-                .any(|r| r.time >= booted && r.data == [0x82, node]);
             assert!(
-                by_controller > 0 || reset,
+                by_controller > 0,
                 "the controller did not write 0x{object:04X} of node {node} back"
             );
         }
-        // Whichever way: the layout on the bus is the catalogue's once the loop runs. The
+        // The layout on the bus is the catalogue's once the loop runs. The
         // drive's TPDO1 carries statusword and velocity actual (6 bytes, not the tool's 2), and
         // each encoder answers every SYNC (not the tool's 50 ms timer).
         let enabled = rig::enabled_at(log, &nodes).expect("operation enabled");
