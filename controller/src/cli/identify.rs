@@ -257,8 +257,10 @@ fn servo_panels(config: &rig::Config, rows: &[Row], id: &Identified) -> Vec<Pane
     let command: Vec<f64> = servo.iter().map(|(_, r)| r.command).collect();
     let position: Vec<f64> = servo.iter().map(|(_, r)| r.position).collect();
     let angle: Vec<f64> = servo.iter().map(|(_, r)| r.angle).collect();
+    let times: Vec<f64> = servo.iter().map(|(_, r)| r.time_s).collect();
     let record = ServoRecord {
         sample_period_s: ts,
+        times_s: Some(&times),
         max_time_constant_s: outcome::experiment_spec(config).max_time_constant_s(),
         command: &command,
         position: &position,

@@ -362,6 +362,7 @@ impl ControlStep {
         let identify = match (self.phase, self.experiment.as_mut()) {
             (Phase::Identifying, Some(e)) if !stopping && cause.is_none() => {
                 match e.step(Sample {
+                    time_s: self.sync_at.as_secs_f64(),
                     position: self.measured[0],
                     angle: self.measured[1],
                 }) {

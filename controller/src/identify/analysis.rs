@@ -131,8 +131,10 @@ pub fn analyse(
     let command: Vec<f64> = servo_rows.iter().map(|r| r.command).collect();
     let position: Vec<f64> = servo_rows.iter().map(|r| r.position).collect();
     let reaction: Vec<f64> = servo_rows.iter().map(|r| r.angle).collect();
+    let times: Vec<f64> = servo_rows.iter().map(|r| r.time_s).collect();
     let (mut servo, _) = fit::fit_servo(&ServoRecord {
         sample_period_s,
+        times_s: Some(&times),
         max_time_constant_s: spec.max_time_constant_s(),
         command: &command,
         position: &position,

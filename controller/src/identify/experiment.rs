@@ -165,6 +165,8 @@ pub const VELOCITY_WINDOW: usize = 5;
 /// What a cycle measured, in SI units and as the sensors count (signs unknown).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
+    /// When the sensors sampled: the cycle's SYNC, in s (any origin).
+    pub time_s: f64,
     pub position: f64,
     pub angle: f64,
 }
@@ -208,6 +210,8 @@ pub enum ExperimentFault {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Row {
     pub stage: Stage,
+    /// The cycle's SYNC, in s (any origin).
+    pub time_s: f64,
     pub position: f64,
     pub angle: f64,
     pub command: f64,
@@ -381,6 +385,7 @@ impl Experiment {
         let command = command.clamp(-spec.command_limit, spec.command_limit);
         self.rows.push(Row {
             stage,
+            time_s: sample.time_s,
             position: sample.position,
             angle: sample.angle,
             command,

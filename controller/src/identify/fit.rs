@@ -43,6 +43,12 @@ pub enum FitError {
     TooShort { got: usize, need: usize },
     #[error("the record holds a non-finite value at sample {at}")]
     NotFinite { at: usize },
+    #[error("sample {sample} is taken at {at_s} s, not after the one before it ({previous_s} s)")]
+    TimeNotIncreasing {
+        sample: usize,
+        at_s: f64,
+        previous_s: f64,
+    },
     #[error("the command never changes: nothing excites the servo")]
     NoExcitation,
     #[error("the response does not move: the {what} stays within {span:.3e} of its start")]
@@ -53,12 +59,20 @@ pub enum FitError {
 
 /// A servo record: the command computed in each cycle and the position sampled at its start.
 ///
-/// `command[k]` is the command the cycle starting at `k·Ts` computed; the drive applies it some
+/// `command[k]` is the command the cycle starting at `t_k` computed; the drive applies it some
 /// dead time later (one whole sample in cyclic synchronous mode, a fraction in profile
-/// velocity). `position[k]` is the position sampled at `k·Ts`.
+/// velocity). `position[k]` is the position sampled at `t_k`. The dead time counts in samples
+/// of the record's own grid: `d = (m + f)·Ts` applies `command[k]` at `t_{k+m}` plus `f` of the
+/// interval that follows, which is exactly when a drive in cyclic synchronous mode applies it
+/// however late the SYNCs come.
 #[derive(Debug, Clone, Copy)]
 pub struct ServoRecord<'a> {
+    /// The nominal sample period Ts, in s.
     pub sample_period_s: f64,
+    /// The sampling instants `t_k` in s (the cycles' SYNCs, any origin), where they are known;
+    /// `k·Ts` without. A grid that strays by a fraction of a sample from `k·Ts` (a loaded host
+    /// sends its SYNCs late) is seen by a fit on `k·Ts` as a servo that lags more or less.
+    pub times_s: Option<&'a [f64]>,
     /// The largest time constant the fit searches, in s.
     pub max_time_constant_s: f64,
     pub command: &'a [f64],
@@ -112,16 +126,17 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
             need: SERVO_MIN_SAMPLES,
         });
     }
-    if let Some(angle) = record.reaction {
-        if angle.len() < n {
+    for column in [record.reaction, record.times_s].into_iter().flatten() {
+        if column.len() < n {
             return Err(FitError::TooShort {
-                got: angle.len(),
+                got: column.len(),
                 need: n,
             });
         }
     }
     let record = ServoRecord {
         sample_period_s: record.sample_period_s,
+        times_s: record.times_s.map(|t| &t[..n]),
         max_time_constant_s: record.max_time_constant_s,
         command: &record.command[..n],
         position: &record.position[..n],
@@ -129,8 +144,17 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
     };
     check_finite(record.command)?;
     check_finite(record.position)?;
-    if let Some(angle) = record.reaction {
-        check_finite(angle)?;
+    for column in [record.reaction, record.times_s].into_iter().flatten() {
+        check_finite(column)?;
+    }
+    if let Some(times) = record.times_s {
+        if let Some(j) = (1..n).find(|&j| times[j] <= times[j - 1]) {
+            return Err(FitError::TimeNotIncreasing {
+                sample: j,
+                at_s: times[j],
+                previous_s: times[j - 1],
+            });
+        }
     }
     let (lo, hi) = min_max(record.command);
     if hi - lo <= 0.0 {
@@ -227,10 +251,16 @@ fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> Vec<Vec<f64>> {
     let m = whole as isize;
     let f = (d / ts - whole).clamp(0.0, 1.0);
     let u = |k: isize| record.command[k.clamp(0, n as isize - 1) as usize];
-    // Each sample splits at the switch of the command: the old one for f·Ts, then the new one.
-    let parts = [Lag::new(f * ts, t), Lag::new((1.0 - f) * ts, t)];
-    let whole_sample = (-ts / t).exp();
+    // Each sample splits at the switch of the command: the old one for f·h, then the new one
+    // (h the interval to the next sample).
+    let nominal = Interval::new(ts, f, t);
+    let interval = |j: usize| match record.times_s {
+        Some(times) => Interval::new(times[j + 1] - times[j], f, t),
+        None => nominal,
+    };
     let mut out = [vec![0.0; n], vec![0.0; n], vec![1.0; n], vec![0.0; n]];
+    // The lag's decay over each interval, for the velocity and reaction columns.
+    let mut decays = Vec::with_capacity(n);
     let (mut x, mut v) = (0.0, 0.0);
     let (mut xb, mut vb) = (0.0, 0.0);
     let mut decay = 1.0;
@@ -239,12 +269,14 @@ fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> Vec<Vec<f64>> {
         out[0][j] = x;
         out[1][j] = xb;
         out[3][j] = t * (1.0 - decay);
-        decay *= whole_sample;
         if j + 1 == n {
             break;
         }
+        let step = interval(j);
+        decay *= step.decay;
+        decays.push(step.decay);
         let k = j as isize - m;
-        for (lag, w) in parts.iter().zip([u(k - 1), u(k)]) {
+        for (lag, w) in step.parts.iter().zip([u(k - 1), u(k)]) {
             (x, v) = lag.step(x, v, w);
             (xb, vb) = lag.step(xb, vb, 1.0);
         }
@@ -256,9 +288,11 @@ fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> Vec<Vec<f64>> {
         out.push(
             angle
                 .iter()
-                .map(|&b| {
+                .enumerate()
+                .map(|(j, &b)| {
                     let high = b - lagged;
-                    lagged = b + (lagged - b) * whole_sample;
+                    let decay = decays.get(j).copied().unwrap_or(nominal.decay);
+                    lagged = b + (lagged - b) * decay;
                     high
                 })
                 .collect(),
@@ -267,7 +301,28 @@ fn servo_basis(record: &ServoRecord, t: f64, d: f64) -> Vec<Vec<f64>> {
     out
 }
 
+/// One interval between samples: the lag over its two parts (before and after the command
+/// switches) and over the whole.
+#[derive(Clone, Copy)]
+struct Interval {
+    parts: [Lag; 2],
+    decay: f64,
+}
+
+impl Interval {
+    fn new(h: f64, switch_fraction: f64, t: f64) -> Interval {
+        Interval {
+            parts: [
+                Lag::new(switch_fraction * h, t),
+                Lag::new((1.0 - switch_fraction) * h, t),
+            ],
+            decay: (-h / t).exp(),
+        }
+    }
+}
+
 /// The exact step of `T·v̇ + v = w`, `ẋ = v` over a fixed `h` with `w` constant.
+#[derive(Clone, Copy)]
 struct Lag {
     h: f64,
     t: f64,
@@ -712,6 +767,7 @@ mod test {
         let position = servo_record(t, k, b, d, &command, 10e-6, 2.0);
         let record = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &command,
             position: &position,
@@ -738,6 +794,7 @@ mod test {
             .collect();
         let record = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &command,
             position: &position,
@@ -755,6 +812,7 @@ mod test {
         let still = vec![0.25; 100];
         let record = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &command,
             position: &still,
@@ -768,6 +826,7 @@ mod test {
         let moving: Vec<f64> = (0..100).map(|j| j as f64 * 1e-3).collect();
         let record = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &flat,
             position: &moving,
@@ -776,16 +835,37 @@ mod test {
         assert_eq!(fit_servo(&record).unwrap_err(), FitError::NoExcitation);
         let short = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &command[..5],
             position: &moving[..5],
             reaction: None,
         };
         assert!(matches!(fit_servo(&short), Err(FitError::TooShort { .. })));
+        let mut times: Vec<f64> = (0..100).map(|j| j as f64 * 0.01).collect();
+        times[40] = times[39];
+        let record = ServoRecord {
+            times_s: Some(&times),
+            command: &command,
+            ..short
+        };
+        assert_eq!(
+            fit_servo(&ServoRecord {
+                position: &moving,
+                ..record
+            })
+            .unwrap_err(),
+            FitError::TimeNotIncreasing {
+                sample: 40,
+                at_s: times[39],
+                previous_s: times[39]
+            }
+        );
         let mut bad = moving.clone();
         bad[7] = f64::NAN;
         let record = ServoRecord {
             sample_period_s: 0.01,
+            times_s: None,
             max_time_constant_s: 2.0,
             command: &command,
             position: &bad,

@@ -34,6 +34,9 @@ struct Truth {
     noise_counts: f64,
     /// Samples between computing a command and the drive applying it.
     delay_samples: usize,
+    /// How late the cycles' SYNCs come, each after its nominal instant `k·Ts`: the scale of a
+    /// half-normal lateness, in s (a loaded host's late timers); 0 for a punctual clock.
+    sync_lateness_s: f64,
 }
 
 /// Run the experiment against `truth`; the record's analysis.
@@ -58,12 +61,16 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
     let mut noise = Noise(0x2545_F491_4F6C_DD1D);
     let (cart_count, angle_count) = (10e-6, std::f64::consts::TAU / 4096.0);
     let mut pending = vec![0.0; truth.delay_samples];
+    let mut late = Noise(0xD1B5_4A32_D192_ED03);
+    let mut lateness = || truth.sync_lateness_s * late.gaussian().abs();
+    let (mut cycle, mut now) = (0u32, lateness());
     loop {
         let [x, _, phi, _] = plant.state();
         let read = |si: f64, count: f64, sign: f64, n: f64| {
             ((sign * si / count + n).floor() + 0.5) * count
         };
         let sample = Sample {
+            time_s: now,
             position: read(
                 x,
                 cart_count,
@@ -84,9 +91,12 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
         };
         pending.push(command);
         let applied = pending.remove(0);
+        cycle += 1;
+        let next = f64::from(cycle) * ts + lateness();
         for _ in 0..10 {
-            plant.step(applied, ts / 10.0);
+            plant.step(applied, (next - now) / 10.0);
         }
+        now = next;
     }
     analyse(
         experiment.rows(),
@@ -112,6 +122,7 @@ fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
         angle_sign: 1.0,
         noise_counts: 2.0,
         delay_samples: 1,
+        sync_lateness_s: 0.0,
     };
     let id = identify(&truth);
     let s = &id.servo;
@@ -129,6 +140,31 @@ fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
 }
 
 #[test]
+fn a_cart_sampled_by_late_syncs_is_identified_on_the_instants_it_was_sampled_at() {
+    // SYNCs late by |N(0, 2 ms)|: p50 1.3 ms, p99 5 ms, a loaded host's. On the nominal grid
+    // k·Ts the same record gives T 23.7 ms (−5 %) and dead time 10.9 ms; on the instants it
+    // was sampled at, 24.97 ms and 10.01 ms.
+    let truth = Truth {
+        time_constant_s: 0.025,
+        gain: 0.8,
+        bias_m_s: 0.02,
+        length_m: 0.30,
+        friction_per_s: 0.05,
+        position_sign: -1.0,
+        angle_sign: 1.0,
+        noise_counts: 2.0,
+        delay_samples: 1,
+        sync_lateness_s: 0.002,
+    };
+    let id = identify(&truth);
+    let s = &id.servo;
+    assert!(within(s.time_constant_s.value, 0.025, 0.03), "{s:?}");
+    assert!(within(s.gain.value, 0.8, 0.03), "{s:?}");
+    assert!((s.bias.value - 0.02).abs() < 0.002, "{s:?}");
+    assert!(within(id.length_m.value, 0.30, 0.01), "{id:?}");
+}
+
+#[test]
 fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model() {
     let truth = Truth {
         time_constant_s: 0.01,
@@ -140,6 +176,7 @@ fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model(
         angle_sign: -1.0,
         noise_counts: 0.0,
         delay_samples: 0,
+        sync_lateness_s: 0.0,
     };
     let id = identify(&truth);
     assert_eq!((id.position_sign, id.angle_sign), (1.0, -1.0), "{id:?}");
@@ -179,6 +216,7 @@ fn identify_rotary(
     loop {
         let [theta, alpha, _, _] = plant.state();
         let sample = Sample {
+            time_s: experiment.rows().len() as f64 * ts,
             position: read(theta, arm_sign, noise_counts * noise.gaussian()),
             angle: read(alpha, 1.0, noise_counts * noise.gaussian()),
         };
