@@ -150,8 +150,10 @@ pub fn analyse(
 
     let swing_rows = stage(rows, Stage::Swing)?;
     let angle: Vec<f64> = swing_rows.iter().map(|r| r.angle).collect();
+    let swing_times: Vec<f64> = swing_rows.iter().map(|r| r.time_s).collect();
     let swing = fit::fit_swing(&SwingRecord {
         sample_period_s,
+        times_s: Some(&swing_times),
         angle: &angle,
     })
     .map_err(AnalysisError::Swing)?;

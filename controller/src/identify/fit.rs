@@ -352,11 +352,26 @@ fn servo_linear(record: &ServoRecord, t: f64, d: f64) -> Option<(Vec<f64>, f64)>
     least_squares(&basis, record.position)
 }
 
-/// A damped swing record: the angle sampled every `sample_period_s`.
+/// A damped swing record: the angle sampled every `sample_period_s`, or at `times_s`.
 #[derive(Debug, Clone, Copy)]
 pub struct SwingRecord<'a> {
     pub sample_period_s: f64,
+    /// The sampling instants in s (any origin), where they are known; `k·Ts` without. On a
+    /// host that skips late cycles, `k·Ts` runs slow against the swing, which then reads as
+    /// faster than it is.
+    pub times_s: Option<&'a [f64]>,
     pub angle: &'a [f64],
+}
+
+impl SwingRecord<'_> {
+    /// Each sample's instant from the first, in s.
+    fn time(&self) -> Vec<f64> {
+        let n = self.angle.len();
+        match self.times_s {
+            Some(times) => times[..n].iter().map(|t| t - times[0]).collect(),
+            None => (0..n).map(|j| j as f64 * self.sample_period_s).collect(),
+        }
+    }
 }
 
 /// A damped swing `θ(t) = e^{−σt}·(A·cos ωt + B·sin ωt) + c` and what follows from it.
@@ -397,8 +412,25 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
     }
     check_finite(record.angle)?;
     let ts = record.sample_period_s;
+    if let Some(times) = record.times_s {
+        if times.len() < n {
+            return Err(FitError::TooShort {
+                got: times.len(),
+                need: n,
+            });
+        }
+        check_finite(&times[..n])?;
+        if let Some(j) = (1..n).find(|&j| times[j] <= times[j - 1]) {
+            return Err(FitError::TimeNotIncreasing {
+                sample: j,
+                at_s: times[j],
+                previous_s: times[j - 1],
+            });
+        }
+    }
+    let time = record.time();
     let mean = record.angle.iter().sum::<f64>() / n as f64;
-    let crossings = mean_crossings(record.angle, mean, ts);
+    let crossings = mean_crossings(record.angle, mean, &time);
     if crossings.len() < 3 {
         let (lo, hi) = min_max(record.angle);
         return Err(FitError::NoResponse {
@@ -408,8 +440,8 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
     }
     let half_periods = (crossings.len() - 1) as f64;
     let guess_hz = half_periods / (2.0 * (crossings[crossings.len() - 1] - crossings[0]));
-    let duration = n as f64 * ts;
-    let cost = |w: f64, s: f64| swing_linear(record, w, s).map(|(_, rss)| rss);
+    let duration = time[n - 1] + ts;
+    let cost = |w: f64, s: f64| swing_linear(record.angle, &time, w, s).map(|(_, rss)| rss);
     let w0 = TAU * guess_hz;
     let (w, s) = grid_search(
         cost,
@@ -419,11 +451,11 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
         5,
     )
     .ok_or(FitError::Degenerate)?;
-    let (theta, rss) = swing_linear(record, w, s).ok_or(FitError::Degenerate)?;
+    let (theta, rss) = swing_linear(record.angle, &time, w, s).ok_or(FitError::Degenerate)?;
     let residuals = |p: &[f64]| -> Vec<f64> {
         (0..n)
             .map(|j| {
-                let t = j as f64 * ts;
+                let t = time[j];
                 let e = (-p[1] * t).exp();
                 record.angle[j] - (e * (p[2] * (p[0] * t).cos() + p[3] * (p[0] * t).sin()) + p[4])
             })
@@ -469,7 +501,7 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
 
 /// The times the angle crosses `mean`, each counted once the angle has gone a fifth of its RMS
 /// beyond it (noise near a crossing would count many): the last crossing before that.
-fn mean_crossings(angle: &[f64], mean: f64, ts: f64) -> Vec<f64> {
+fn mean_crossings(angle: &[f64], mean: f64, time: &[f64]) -> Vec<f64> {
     let rms = (angle.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / angle.len() as f64).sqrt();
     let threshold = 0.2 * rms;
     let mut side = 0.0f64;
@@ -477,7 +509,7 @@ fn mean_crossings(angle: &[f64], mean: f64, ts: f64) -> Vec<f64> {
     let mut crossings = Vec::new();
     for (i, w) in angle.windows(2).enumerate() {
         if (w[0] - mean) * (w[1] - mean) < 0.0 {
-            last = Some((i as f64 + (mean - w[0]) / (w[1] - w[0])) * ts);
+            last = Some(time[i] + (mean - w[0]) / (w[1] - w[0]) * (time[i + 1] - time[i]));
         }
         let now = w[1] - mean;
         if now.abs() > threshold && now.signum() != side {
@@ -503,23 +535,18 @@ pub fn period_ratio(amplitude_rad: f64) -> f64 {
     1.0 / a
 }
 
-/// The linear parameters (A, B, c) of a swing at (ω, σ), and the residual sum of squares.
-fn swing_linear(record: &SwingRecord, w: f64, s: f64) -> Option<(Vec<f64>, f64)> {
-    let n = record.angle.len();
-    let ts = record.sample_period_s;
-    // e^{(−σ + iω)t} by its rotation per sample.
-    let (step_re, step_im) = {
-        let e = (-s * ts).exp();
-        (e * (w * ts).cos(), e * (w * ts).sin())
-    };
-    let (mut re, mut im) = (1.0, 0.0);
-    let (mut cos, mut sin) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for _ in 0..n {
-        cos.push(re);
-        sin.push(im);
-        (re, im) = (re * step_re - im * step_im, re * step_im + im * step_re);
-    }
-    least_squares(&[cos, sin, vec![1.0; n]], record.angle)
+/// The linear parameters (A, B, c) of a swing at (ω, σ) sampled at `time`, and the residual
+/// sum of squares.
+fn swing_linear(angle: &[f64], time: &[f64], w: f64, s: f64) -> Option<(Vec<f64>, f64)> {
+    let (cos, sin) = time
+        .iter()
+        .map(|&t| {
+            let e = (-s * t).exp();
+            let (sin, cos) = (w * t).sin_cos();
+            (e * cos, e * sin)
+        })
+        .unzip();
+    least_squares(&[cos, sin, vec![1.0; time.len()]], angle)
 }
 
 /// Minimise `cost` over a box by successively finer grids around the best point.
@@ -910,6 +937,7 @@ mod test {
         let angle = swing(l, c, 0.35, 8.0, 2.0);
         let fit = fit_swing(&SwingRecord {
             sample_period_s: 0.01,
+            times_s: None,
             angle: &angle,
         })
         .unwrap();
@@ -954,6 +982,7 @@ mod test {
         let still = vec![0.01; 200];
         let result = fit_swing(&SwingRecord {
             sample_period_s: 0.01,
+            times_s: None,
             angle: &still,
         });
         assert!(

@@ -37,6 +37,9 @@ struct Truth {
     /// How late the cycles' SYNCs come, each after its nominal instant `k·Ts`: the scale of a
     /// half-normal lateness, in s (a loaded host's late timers); 0 for a punctual clock.
     sync_lateness_s: f64,
+    /// Every this many cycles the SYNC misses its slot and comes a period later (a stall
+    /// longer than a period: the controller skips the cycle); 0 for never.
+    skip_every: u32,
 }
 
 /// Run the experiment against `truth`; the record's analysis.
@@ -92,6 +95,9 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
         pending.push(command);
         let applied = pending.remove(0);
         cycle += 1;
+        if truth.skip_every > 0 && cycle % truth.skip_every == 0 {
+            cycle += 1;
+        }
         let next = f64::from(cycle) * ts + lateness();
         for _ in 0..10 {
             plant.step(applied, (next - now) / 10.0);
@@ -123,6 +129,7 @@ fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
         noise_counts: 2.0,
         delay_samples: 1,
         sync_lateness_s: 0.0,
+        skip_every: 0,
     };
     let id = identify(&truth);
     let s = &id.servo;
@@ -141,9 +148,10 @@ fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
 
 #[test]
 fn a_cart_sampled_by_late_syncs_is_identified_on_the_instants_it_was_sampled_at() {
-    // SYNCs late by |N(0, 2 ms)|: p50 1.3 ms, p99 5 ms, a loaded host's. On the nominal grid
-    // k·Ts the same record gives T 23.7 ms (−5 %) and dead time 10.9 ms; on the instants it
-    // was sampled at, 24.97 ms and 10.01 ms.
+    // SYNCs late by |N(0, 2 ms)| (p50 1.3 ms, p99 5 ms) and one cycle in 14 skipped, a loaded
+    // host's. On the nominal grid k·Ts the same record gives T 34.1 ms (+37 %), K 0.882 and
+    // l 0.259 m (−14 %) (without the skips: T 23.7 ms, −5 %); on the instants it was sampled
+    // at, T 24.95 ms, K 0.8001 and l within 1 %.
     let truth = Truth {
         time_constant_s: 0.025,
         gain: 0.8,
@@ -155,6 +163,7 @@ fn a_cart_sampled_by_late_syncs_is_identified_on_the_instants_it_was_sampled_at(
         noise_counts: 2.0,
         delay_samples: 1,
         sync_lateness_s: 0.002,
+        skip_every: 14,
     };
     let id = identify(&truth);
     let s = &id.servo;
@@ -177,6 +186,7 @@ fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model(
         noise_counts: 0.0,
         delay_samples: 0,
         sync_lateness_s: 0.0,
+        skip_every: 0,
     };
     let id = identify(&truth);
     assert_eq!((id.position_sign, id.angle_sign), (1.0, -1.0), "{id:?}");
