@@ -53,3 +53,13 @@ fn real_time_is_applied_before_the_bus_is_opened_or_refused_with_its_reason() {
         );
     }
 }
+
+#[test]
+fn a_rig_block_outside_the_node_ids_is_a_usage_error() {
+    // Block 50 would put the drive at node 1 + 3·50 = 151.
+    let out = controller(&["run", "--iface", "nosuchcan0", "--rig", "50"]);
+    let text = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{text}");
+    assert!(text.contains("--rig 50: "), "{text}");
+    assert!(text.contains("drive"), "{text}");
+}

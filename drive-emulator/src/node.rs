@@ -319,7 +319,7 @@ impl DriveNode {
         self.setpoint = 0.0;
         self.input = 0.0;
         self.refresh_process_values();
-        out.plant_link.push((now, self.plant_state()));
+        out.plant_link.push((now, self.plant_state(), 0));
         out.control.push(
             HeartbeatRepr {
                 node: self.setup.catalogue.nodes.drive,
@@ -349,7 +349,7 @@ impl DriveNode {
         if k > self.published {
             self.published = k;
             out.plant_link
-                .push((self.sim.step_end(k), self.plant_state()));
+                .push((self.sim.step_end(k), self.plant_state(), 0));
         }
     }
 

@@ -2,7 +2,10 @@
 //! simulated plant, published by the drive emulator after every physics step (or every N-th,
 //! `drive.plant_state_every`).
 //!
-//! Wire format, one CAN FD frame of 48 bytes on [`PLANT_STATE_ID`], little-endian:
+//! Wire format, one CAN FD frame of 48 bytes on [`PLANT_STATE_ID`] (rig block 0), little-endian.
+//! When one plant link carries several rigs (emulator processes that serve several rigs'
+//! nodes), rig block `k` publishes on [`plant_state_id`]`(k)` = 0x010 + `k`, so the IDs
+//! 0x010..=0x02E carry blocks 0..=30 and a consumer tells the rigs apart by the ID alone:
 //!
 //! | bytes | field | unit |
 //! |---|---|---|
@@ -27,6 +30,29 @@ pub const PLANT_STATE_ID: CobId = match CobId::new(0x010) {
     Some(id) => id,
     None => CobId::NMT,
 };
+
+/// The most rig blocks one plant link carries ([`plant_state_id`]).
+pub const MAX_RIG_BLOCKS: u8 = 31;
+
+/// Return the CAN ID of rig block `block`'s plant state frames, or `None` for a block at or
+/// above [`MAX_RIG_BLOCKS`].
+pub const fn plant_state_id(block: u8) -> Option<CobId> {
+    if block >= MAX_RIG_BLOCKS {
+        return None;
+    }
+    CobId::new(PLANT_STATE_ID.raw() + block as u16)
+}
+
+/// Return the rig block whose plant state frames use `cob`, if any.
+pub const fn rig_block_of(cob: CobId) -> Option<u8> {
+    let raw = cob.raw();
+    let base = PLANT_STATE_ID.raw();
+    if raw >= base && raw < base + MAX_RIG_BLOCKS as u16 {
+        Some((raw - base) as u8)
+    } else {
+        None
+    }
+}
 
 /// The payload length: 48 bytes, a valid CAN FD length.
 pub const LEN: usize = 48;
@@ -338,6 +364,20 @@ mod test {
         let frame: TestFrame = repr().to_frame().unwrap();
         assert_eq!(frame::frame_cob_id(&frame), Ok(PLANT_STATE_ID));
         assert_eq!(PlantState::from_frame(&frame), Ok(repr()));
+    }
+
+    #[test]
+    fn each_rig_block_has_its_own_plant_state_id() {
+        let ids: Vec<u16> = (0..MAX_RIG_BLOCKS)
+            .map(|b| plant_state_id(b).unwrap().raw())
+            .collect();
+        assert_eq!((ids[0], ids[1], ids[30]), (0x010, 0x011, 0x02E));
+        assert_eq!(plant_state_id(MAX_RIG_BLOCKS), None);
+        for b in 0..MAX_RIG_BLOCKS {
+            assert_eq!(rig_block_of(plant_state_id(b).unwrap()), Some(b));
+        }
+        assert_eq!(rig_block_of(CobId::new(0x00F).unwrap()), None);
+        assert_eq!(rig_block_of(CobId::new(0x02F).unwrap()), None);
     }
 
     #[test]

@@ -105,16 +105,10 @@ pub struct RigsOutcome {
 /// # Errors
 /// A block outside the node-ID space, or a configuration that does not validate.
 pub fn rig_config(base: &rig::Config, k: usize) -> Result<rig::Config, SimError> {
-    let block = u8::try_from(k).unwrap_or(u8::MAX);
-    let mut config = base.clone();
-    config.catalogue = base
-        .catalogue
-        .rig_block(block)
-        .map_err(|e| SimError::Node {
-            node: "rigs",
-            reason: e.to_string(),
-        })?;
-    config.encoders.seed = base.encoders.seed.wrapping_add(k as u64);
+    let mut config = emulator::rig_config(base, k).map_err(|e| SimError::Node {
+        node: "rigs",
+        reason: e.to_string(),
+    })?;
     // Every rig's controller on the one virtual clock's grid: all rigs sample at once, the
     // bus's worst case every cycle.
     config.timing.sync_on_clock_grid = true;

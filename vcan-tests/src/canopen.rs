@@ -54,6 +54,15 @@ impl Default for Nodes {
 }
 
 impl Nodes {
+    /// The slaves of a catalogue.
+    pub fn of(catalogue: &protocol::catalogue::Catalogue) -> Nodes {
+        Nodes {
+            drive: catalogue.nodes.drive.get(),
+            cart_encoder: catalogue.nodes.cart_encoder.get(),
+            pendulum_encoder: catalogue.nodes.pendulum_encoder.get(),
+        }
+    }
+
     /// The three slave nodes.
     pub fn all(&self) -> [u8; 3] {
         [self.drive, self.cart_encoder, self.pendulum_encoder]
@@ -211,9 +220,19 @@ impl TruthSample {
 /// A plant state frame does not decode (the plant link is the project's own; a bad frame is a
 /// bug).
 pub fn truth(log: &Log) -> Vec<TruthSample> {
+    rig_truth(log, 0)
+}
+
+/// Every plant state frame of rig block `block` in a plant-link log (ID 0x010 + `block`),
+/// decoded.
+///
+/// # Panics
+/// As [`truth`].
+pub fn rig_truth(log: &Log, block: u8) -> Vec<TruthSample> {
+    let id = PLANT_STATE + u16::from(block);
     log.records
         .iter()
-        .filter(|r| r.is(PLANT_STATE))
+        .filter(|r| r.is(id))
         .map(|r| TruthSample {
             time: r.time,
             state: PlantState::from_bytes(&r.data)

@@ -10,6 +10,9 @@
 //! controller run   --iface <control> [--config F] [extra arguments]
 //! ```
 //!
+//! Several rigs on one pair of buses ([`Rig::start_rigs`]): each emulator with `--rigs N`,
+//! and `controller run --rig K` once per rig.
+//!
 //! With [`RigSpec::iface_args`] off, no interface is named on the command line: the
 //! configuration file alone says which buses to use.
 
@@ -275,6 +278,45 @@ impl Rig {
         self.launch(ENCODERS, command);
     }
 
+    /// Start rigs 0..`n` on the one pair of buses: one drive emulator and one encoder emulator
+    /// serving every rig's nodes (`--rigs n`), and one `controller run --rig k` per rig, named
+    /// [`RIG_CONTROLLERS`]`[k]`.
+    ///
+    /// # Panics
+    /// `n` is 0 or more than [`RIG_CONTROLLERS`] names.
+    pub fn start_rigs(&mut self, n: usize) {
+        assert!(
+            (1..=RIG_CONTROLLERS.len()).contains(&n),
+            "{n} rigs: expected 1..={}",
+            RIG_CONTROLLERS.len()
+        );
+        let rigs = n.to_string();
+        for program in [DRIVE, ENCODERS] {
+            let mut command = self.command(program, None, true);
+            command.args(["--rigs", &rigs]);
+            self.launch(program, command);
+        }
+        for (k, name) in RIG_CONTROLLERS.iter().enumerate().take(n) {
+            let mut command = self.command(CONTROLLER, Some("run"), false);
+            command.args(&self.spec.controller_args);
+            command.args(["--rig", &k.to_string()]);
+            self.launch(name, command);
+        }
+    }
+
+    /// The slave nodes of rig block `k` of this rig's configuration.
+    ///
+    /// # Panics
+    /// The block leaves the node-ID space.
+    pub fn rig_nodes(&self, k: u8) -> Nodes {
+        let catalogue = self
+            .config
+            .catalogue
+            .rig_block(k)
+            .unwrap_or_else(|e| panic!("rig block {k}: {e}"));
+        Nodes::of(&catalogue)
+    }
+
     /// Start (or restart) `controller run`.
     pub fn start_controller(&mut self) {
         let mut command = self.command(CONTROLLER, Some("run"), false);
@@ -370,6 +412,14 @@ impl Rig {
     /// Not within [`BOOT_TIMEOUT`], or a program died meanwhile.
     pub fn wait_balancing(&mut self) -> Log {
         let nodes = self.spec.nodes;
+        self.wait_all_balancing(&[nodes])
+    }
+
+    /// [`Rig::wait_balancing`] for every rig of `rigs` (their slave nodes) on the bus.
+    ///
+    /// # Panics
+    /// Not all within [`BOOT_TIMEOUT`], or a program died meanwhile.
+    pub fn wait_all_balancing(&mut self, rigs: &[Nodes]) -> Log {
         let mut last_check = std::time::Instant::now();
         let mut procs = std::mem::take(&mut self.procs);
         let log = self.control.wait_for(
@@ -382,7 +432,7 @@ impl Rig {
                         proc.assert_running("while the rig boots");
                     }
                 }
-                is_balancing(log, &nodes)
+                rigs.iter().all(|nodes| is_balancing(log, nodes))
             },
         );
         self.procs = procs;
@@ -407,7 +457,7 @@ impl Rig {
     /// Stop the rig: SIGINT to the controller (it ramps to zero and disables the drive), then to
     /// the emulators, then stop recording. Programs already gone are just reaped.
     pub fn stop(mut self) -> Recording {
-        for name in ALL {
+        for name in RIG_CONTROLLERS.iter().chain(&ALL) {
             if let Some(mut proc) = self.procs.remove(name) {
                 proc.stop(Duration::from_secs(10));
                 self.finished.push(proc);
@@ -442,6 +492,15 @@ impl Rig {
 
 /// The three programs of the rig, in the order [`Rig::stop`] stops them.
 pub const ALL: [&str; 3] = [CONTROLLER, DRIVE, ENCODERS];
+
+/// The process names of the controllers of several rigs ([`Rig::start_rigs`]), rig block `k`
+/// at `k`; [`Rig::stop`] stops them before [`ALL`].
+pub const RIG_CONTROLLERS: [&str; 4] = [
+    "controller-0",
+    "controller-1",
+    "controller-2",
+    "controller-3",
+];
 
 /// Now, on the clock candump's timestamps use (realtime, since the Unix epoch).
 pub fn wall_now() -> Duration {

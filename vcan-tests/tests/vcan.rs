@@ -18,6 +18,7 @@
 //! | `reaction` | benchmark: the controller's reaction and SYNC timing against a minimal blocking-socket loop, alternating |
 //! | `interop` | `controller probe --all` finds every emulated node with its name within 2 s; `probe --plan` shows a vendor drive's remap, and nothing once commissioned |
 //! | `python_canopen` | python-canopen as a second master (CiA 402 profile velocity) and as a vendor tool that remapped every node before the controller starts |
+//! | `rigs` | three rigs as three `controller run --rig K` processes, two emulator processes serving all their nodes (`--rigs 3`): all balance and follow the step |
 //! | `identify` | `controller identify` measures a cart unlike its model; its overlay balances it |
 
 #[macro_use]
@@ -44,6 +45,8 @@ mod interop;
 mod python_canopen;
 #[path = "vcan/reaction.rs"]
 mod reaction;
+#[path = "vcan/rigs.rs"]
+mod rigs;
 #[path = "vcan/smoke.rs"]
 mod smoke;
 #[path = "vcan/timing.rs"]

@@ -32,6 +32,11 @@ pub struct Args {
     /// Run the loop SCHED_FIFO at this priority (1..=99), with its memory locked.
     #[arg(long, value_name = "PRIO")]
     pub realtime: Option<u8>,
+    /// Run as rig block K of several on one bus: the catalogue's rig block K (slaves' node IDs
+    /// up by 3·K, this master's down by K, SYNC COB-ID 0x080 − K), as `controller sim --rigs`
+    /// gives its rig K and the emulators' `--rigs` serve it.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    pub rig: u8,
     /// Pin the process to this CPU (with `--realtime`).
     #[arg(long, value_name = "N", requires = "realtime")]
     pub cpu: Option<usize>,
@@ -46,6 +51,13 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
     if let Some(iface) = &args.iface {
         config.bus.control = iface.clone();
     }
+    config.catalogue = config
+        .catalogue
+        .rig_block(args.rig)
+        .map_err(|e| Failure::usage(anyhow::anyhow!("--rig {}: {e}", args.rig)))?;
+    config
+        .validate()
+        .map_err(|e| Failure::usage(anyhow::anyhow!("--rig {}: {e}", args.rig)))?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(Failure::usage(anyhow::anyhow!(

@@ -12,6 +12,8 @@
 //!   drive and the encoders ([`truth::SamplingHub`]).
 //! - [`program`] — the program around a node: command line, configuration, the SocketCAN
 //!   buses, SIGINT/SIGTERM, tracing, exit codes.
+//! - [`rigs`] — several rigs' nodes in one process ([`Rigs`]): rig block `k` on its own
+//!   node IDs, COB-IDs and plant-link ID, each node seeing the buses as if it were alone.
 //! - [`testing`] — a node served on fresh simulated buses, for the emulators' tests.
 //!
 //! The shell never interprets CANopen and never models the plant: that is the nodes' part.
@@ -21,11 +23,13 @@
 
 mod node;
 pub mod program;
+pub mod rigs;
 mod serve;
 pub mod testing;
 pub mod truth;
 
 pub use node::{LogEvent, Node, NodeOutput};
 pub use program::{Program, main};
+pub use rigs::{Rigs, RigsReport, rig_config};
 pub use serve::{RunError, SEND_WARNING_INTERVAL, SendWarnings, ServeSummary, serve};
 pub use truth::TruthSource;

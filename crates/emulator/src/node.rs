@@ -11,8 +11,11 @@ use protocol::plant_link::PlantState;
 pub struct NodeOutput<F = Frame> {
     /// Frames for the control bus.
     pub control: Vec<F>,
-    /// True plant states for the plant link, each with the node time it belongs to.
-    pub plant_link: Vec<(Duration, PlantState)>,
+    /// True plant states for the plant link, each with the node time it belongs to and the
+    /// rig block it is the state of (0 for a node that serves one rig alone; [`crate::Rigs`]
+    /// sets each rig's block), which picks its plant-link ID
+    /// ([`protocol::plant_link::plant_state_id`]).
+    pub plant_link: Vec<(Duration, PlantState, u8)>,
     /// What the shell logs.
     pub events: Vec<LogEvent>,
 }

@@ -1,5 +1,6 @@
 //! The program around an emulator node, the same for the drive and the encoder emulator: the
-//! command line (`--iface`, `--plant-link`, `--config`, `print-config`), the configuration with
+//! command line (`--iface`, `--plant-link`, `--config`, `--rigs`, `print-config`), the
+//! configuration with
 //! the interfaces given on the command line, the two SocketCAN buses (the plant link in CAN FD
 //! mode), SIGINT/SIGTERM as the node's shutdown, tracing to stderr, and the exit codes:
 //! 0 success, 1 runtime failure, 2 bad usage or configuration (one line on stderr naming the
@@ -16,7 +17,7 @@ use bus::AnyBus;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use rig::{Config, ConfigError};
 
-use crate::{Node, TruthSource, serve};
+use crate::{Node, Rigs, TruthSource, serve};
 
 /// The name and the one-line description `--help` shows.
 #[derive(Debug, Clone, Copy)]
@@ -42,6 +43,10 @@ struct Cli {
     /// Rig configuration file (TOML); the built-in default when left out.
     #[arg(long, global = true)]
     config: Option<PathBuf>,
+    /// Serve the nodes of rig blocks 0..N, each on its own node IDs, COB-IDs, plant and
+    /// plant-link ID (0x010 + block).
+    #[arg(long, global = true, value_name = "N", default_value_t = 1)]
+    rigs: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -64,9 +69,9 @@ fn runtime(error: anyhow::Error) -> Failure {
     Failure { code: 1, error }
 }
 
-/// Run the emulator program: parse the command line, load the configuration and build the
-/// node from it (which validates it), then (unless `print-config`) open the buses and serve
-/// the node on them until SIGINT or SIGTERM.
+/// Run the emulator program: parse the command line, load the configuration and build one
+/// node per rig block from it (which validates it), then (unless `print-config`) open the
+/// buses and serve the nodes on them until SIGINT or SIGTERM.
 pub fn main<N: Node>(
     program: Program,
     build: impl Fn(&Config) -> Result<N, ConfigError>,
@@ -96,7 +101,7 @@ fn real_main<N: Node>(
     if let Some(iface) = &cli.plant_link {
         config.bus.plant_link.clone_from(iface);
     }
-    let node = build(&config).map_err(|e| usage(e.into()))?;
+    let node = Rigs::build(&config, cli.rigs, build).map_err(|e| usage(e.into()))?;
     if let Some(Command::PrintConfig) = cli.command {
         print!("{}", config.to_toml_string());
         return Ok(());

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use bus::gated::Gated;
 use bus::{Bus, Frame, Received, Timestamp};
-use protocol::plant_link::PLANT_STATE_ID;
+use protocol::plant_link::plant_state_id;
 use rig::ConfigError;
 use tokio::time::{Instant, sleep_until};
 
@@ -182,14 +182,15 @@ impl<C: Bus, P: Bus> Io<C, P> {
                 }
             }
         }
-        for &(at, state) in &self.out.plant_link {
+        for &(at, state, block) in &self.out.plant_link {
             // `embedded_can::Frame::new` keeps `bus::Frame` to classic frames; the plant link
             // is CAN FD.
-            let id = embedded_can::StandardId::from(PLANT_STATE_ID);
-            let sent = match Frame::fd(id, &state.to_bytes()) {
+            let frame = plant_state_id(block)
+                .and_then(|id| Frame::fd(embedded_can::StandardId::from(id), &state.to_bytes()));
+            let sent = match frame {
                 Some(frame) => self.plant_link.bus.send_at(&frame, self.t0 + at).await,
                 None => Err(bus::Error::Unsupported(
-                    "a plant state longer than a CAN FD frame",
+                    "a plant state of a rig block without a plant-link ID",
                 )),
             };
             match sent {
@@ -208,7 +209,7 @@ impl<C: Bus, P: Bus> Io<C, P> {
         }
         if let Some(server) = &self.server {
             let t0 = self.t0;
-            let published = self.out.plant_link.iter().map(|&(at, s)| (t0 + at, s));
+            let published = self.out.plant_link.iter().map(|&(at, s, _)| (t0 + at, s));
             server.advanced(self.reached, published);
         }
         Ok(())

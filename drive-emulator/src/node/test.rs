@@ -92,7 +92,7 @@ impl Bench {
     fn collect(&mut self, out: NodeOutput<TestFrame>) -> Vec<TestFrame> {
         self.sent.extend(out.control.iter().map(|f| (self.now, *f)));
         self.plant_link
-            .extend(out.plant_link.into_iter().map(|(_, state)| state));
+            .extend(out.plant_link.into_iter().map(|(_, state, _)| state));
         out.control
     }
 
@@ -752,7 +752,7 @@ fn trajectory_does_not_depend_on_when_the_node_is_polled() {
     let config = rig::Config::default();
     let mut regular = Bench::new(&config);
     let mut late = DriveNode::new(&config);
-    let states = |out: NodeOutput<TestFrame>| out.plant_link.into_iter().map(|(_, state)| state);
+    let states = |out: NodeOutput<TestFrame>| out.plant_link.into_iter().map(|(_, state, _)| state);
     let mut late_plant: Vec<PlantState> = states(boot(&mut late, Duration::ZERO)).collect();
     let script: Vec<(u64, u16, Vec<u8>)> = {
         let mut s = vec![(5, NMT, vec![0x01, 0x01])];
@@ -820,7 +820,7 @@ fn plant_states_are_published_every_nth_step_on_the_same_trajectory() {
         wake_ups <= 40 + 2,
         "{wake_ups} wake-ups for 40 states (+ heartbeats)"
     );
-    for (at, state) in &published_some {
+    for (at, state, _) in &published_some {
         assert_eq!(
             at.as_nanos() % 5_000_000,
             0,
@@ -829,7 +829,7 @@ fn plant_states_are_published_every_nth_step_on_the_same_trajectory() {
         let k = usize::try_from(at.as_millis()).unwrap() - 1;
         assert_eq!(
             published_all[k],
-            (*at, *state),
+            (*at, *state, 0),
             "the same state as step {k}"
         );
     }
