@@ -1,5 +1,9 @@
 //! Several complete rigs on one simulated control bus: `controller sim --rigs N`.
 //!
+//! The control bus is classical CAN at `bus.bitrate`, or CAN FD with bit-rate switching
+//! (`--fd-data-bitrate`): every node then sends its frames as FD frames, the payloads as
+//! they are.
+//!
 //! Rig `k` is the configured rig with the catalogue of rig block `k`
 //! ([`protocol::catalogue::Catalogue::rig_block`]): its own node IDs, PDO COB-IDs, heartbeats,
 //! SDO channels and its own SYNC producer (its controller), so the rigs share nothing but the
@@ -156,22 +160,38 @@ pub fn check_apart(base: &rig::Config, n: usize) -> Result<Vec<rig::Config>, Sim
 ///
 /// # Errors
 /// As [`check_apart`], a design the configuration does not allow, a runtime failure.
-pub fn run(base: &rig::Config, n: usize) -> Result<RigsOutcome, SimError> {
+pub fn run(
+    base: &rig::Config,
+    n: usize,
+    fd_data_bitrate: Option<u32>,
+) -> Result<RigsOutcome, SimError> {
     let configs = check_apart(base, n)?;
+    if fd_data_bitrate == Some(0) {
+        return Err(SimError::Node {
+            node: "rigs",
+            reason: "--fd-data-bitrate 0: expected a data-phase rate in bit/s".to_owned(),
+        });
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_time()
         .start_paused(true)
         .build()?;
-    runtime.block_on(run_async(configs))
+    runtime.block_on(run_async(configs, fd_data_bitrate))
 }
 
-async fn run_async(configs: Vec<rig::Config>) -> Result<RigsOutcome, SimError> {
+async fn run_async(
+    configs: Vec<rig::Config>,
+    fd_data_bitrate: Option<u32>,
+) -> Result<RigsOutcome, SimError> {
     let base = &configs[0];
     let lookahead = Duration::from_millis(1);
     let control = SimBus::new(SimConfig {
         seed: base.scenario.seed,
         lookahead,
         tap_capacity: usize::MAX,
+        fd: fd_data_bitrate.is_some(),
+        fd_frames: fd_data_bitrate.is_some(),
+        data_bitrate: fd_data_bitrate.unwrap_or(0),
         ..SimConfig::classic(base.bus.control.clone(), base.bus.bitrate)
     });
     let created = Instant::now();

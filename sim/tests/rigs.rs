@@ -19,7 +19,7 @@ fn config(duration_s: f64) -> rig::Config {
 /// rig 1's TPDO1s, its command behind theirs.
 #[test]
 fn three_rigs_balance_on_one_bus() {
-    let out = rigs::run(&config(5.0), 3).expect("three rigs run");
+    let out = rigs::run(&config(5.0), 3, None).expect("three rigs run");
     assert_eq!(out.rigs.len(), 3);
     for r in &out.rigs {
         assert_eq!(r.stop, "requested", "rig {}: {r:?}", r.rig);
@@ -55,6 +55,32 @@ fn three_rigs_balance_on_one_bus() {
 
 #[test]
 fn too_many_rigs_is_a_clear_error() {
-    let error = rigs::run(&config(1.0), 32).unwrap_err().to_string();
+    let error = rigs::run(&config(1.0), 32, None).unwrap_err().to_string();
     assert!(error.contains("--rigs 32: expected 1..=31"), "{error}");
+}
+
+/// Thirty-one rigs (every rig block the node IDs allow) on CAN FD with a 5 Mbit/s data phase,
+/// 2 s: every frame on the wire is an FD frame with BRS, every rig meets its deadline in every
+/// cycle and balances. On classical CAN at 1 Mbit/s the largest N is 17.
+#[test]
+fn thirty_one_rigs_meet_the_deadline_on_can_fd() {
+    let out = rigs::run(&config(2.0), 31, Some(5_000_000)).expect("31 rigs run");
+    assert_eq!(out.rigs.len(), 31);
+    for r in &out.rigs {
+        assert_eq!(r.stop, "requested", "rig {}: {r:?}", r.rig);
+        assert!(r.timing.deadline_met(), "rig {}: {:?}", r.rig, r.timing);
+        assert!(
+            r.summary.max_abs_angle_deg < 1.0,
+            "rig {}: {:?}",
+            r.rig,
+            r.summary
+        );
+    }
+    assert!(
+        out.control_frames
+            .iter()
+            .filter(|r| !r.frame.is_remote())
+            .all(|r| r.frame.is_fd() && r.frame.brs()),
+        "a classic frame on the FD bus"
+    );
 }

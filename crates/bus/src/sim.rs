@@ -84,6 +84,10 @@ pub struct SimConfig {
     pub ideal: bool,
     /// Accept CAN FD frames; a classic bus rejects them with [`Error::Unsupported`].
     pub fd: bool,
+    /// Put every classic data frame on the wire as a CAN FD frame with bit-rate switching and
+    /// the same payload, as nodes whose controllers run in FD mode (CANopen FD) send them;
+    /// remote frames stay classic. Needs `fd`.
+    pub fd_frames: bool,
     /// Seed of the fault-injection randomness.
     pub seed: u64,
     /// Receive timestamp of the bus's creation instant, as time since the UNIX epoch.
@@ -112,6 +116,7 @@ impl Default for SimConfig {
             data_bitrate: 0,
             ideal: false,
             fd: false,
+            fd_frames: false,
             seed: 0,
             epoch: Duration::from_secs(1_700_000_000),
             faults: SimFaults::default(),
@@ -424,6 +429,7 @@ enum Wait {
 struct State {
     ideal: bool,
     fd: bool,
+    fd_frames: bool,
     bitrate: u32,
     data_bitrate: u32,
     lookahead: Nanos,
@@ -874,6 +880,7 @@ impl SimBus {
         let state = State {
             ideal: config.is_ideal(),
             fd: config.fd,
+            fd_frames: config.fd && config.fd_frames,
             bitrate: config.bitrate,
             data_bitrate: config.data_bitrate,
             lookahead: nanos(config.lookahead.min(Duration::from_secs(1))),
@@ -1095,6 +1102,10 @@ impl SimPort {
             state.ports[index].stats.tx_rejected += 1;
             return Err(error);
         }
+        let as_fd = (state.fd_frames && !frame.is_fd() && !frame.is_remote())
+            .then(|| Frame::fd_with_flags(frame.id(), frame.data(), true, false))
+            .flatten();
+        let frame = as_fd.as_ref().unwrap_or(frame);
         let causal = state.ports[index].causal;
         // A stamp in the past, but never before this port's previous frame (its frames stay in
         // order on the wire and in the taps).
@@ -1333,6 +1344,46 @@ mod test {
             eof > Duration::ZERO && eof < Duration::from_micros(100),
             "{eof:?}"
         );
+    }
+
+    /// On an FD bus with `fd_frames`, a classic 8-byte frame goes on the wire as an FD frame
+    /// with BRS: the receiver and the tap get that frame, ending at its FD transmission time.
+    #[tokio::test(start_paused = true)]
+    async fn fd_frames_puts_classic_frames_on_the_wire_as_fd_with_brs() {
+        let config = SimConfig {
+            fd: true,
+            fd_frames: true,
+            data_bitrate: 5_000_000,
+            ..SimConfig::classic("vcan0", 1_000_000)
+        };
+        let epoch = config.epoch;
+        let bus = SimBus::new(config);
+        let mut a = bus.port("a");
+        let mut b = bus.port("b");
+        let mut tap = bus.tap();
+        tokio::time::sleep(ms(10)).await;
+        let sent = Frame::new(StandardId::new(0x181).unwrap(), &[0x55; 8]).unwrap();
+        a.send(&sent).await.unwrap();
+        let rx = b.recv().await.unwrap();
+        let want = Frame::fd_with_flags(sent.id(), sent.data(), true, false).unwrap();
+        assert_eq!(rx.frame, want);
+        assert!(rx.frame.is_fd() && rx.frame.brs());
+        assert_eq!(tap.try_recv().unwrap().frame, want);
+        let on_wire = want.transmission_time(1_000_000, 5_000_000);
+        let intermission = Duration::from_micros(3);
+        let eof = rx
+            .timestamp
+            .saturating_since(Timestamp::new(epoch + ms(10)));
+        assert_eq!(eof, on_wire - intermission);
+        assert!(
+            on_wire < sent.transmission_time(1_000_000, 0) * 2 / 3,
+            "{on_wire:?}"
+        );
+        // A remote frame stays classic.
+        let remote = Frame::new_remote(StandardId::new(0x701).unwrap(), 1).unwrap();
+        a.send(&remote).await.unwrap();
+        let rx = b.recv().await.unwrap();
+        assert!(rx.frame.is_remote() && !rx.frame.is_fd());
     }
 
     #[tokio::test(start_paused = true)]

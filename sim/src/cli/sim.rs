@@ -87,6 +87,10 @@ pub struct Args {
     /// (rig 0 is the configured rig); prints each rig's deadline verdict and worst latencies.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub rigs: usize,
+    /// With `--rigs`: run the control bus as CAN FD with bit-rate switching to this data-phase
+    /// rate (bit/s; arbitration at `bus.bitrate`), every node sending its frames as FD frames.
+    #[arg(long, value_name = "BPS", requires = "rigs")]
+    pub fd_data_bitrate: Option<u32>,
 }
 
 fn parse_pair(s: &str, sep: char, what: &str) -> Result<(f64, f64), Failure> {
@@ -345,11 +349,12 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
 /// rigs (or `--json`), `summary.json`. Exit 1 if any rig stopped for a fault or missed a
 /// deadline.
 fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
-    let outcome = crate::rigs::run(config, args.rigs).map_err(|e| match e {
-        sim::SimError::Plan(e) => Failure::usage(e),
-        e @ sim::SimError::Node { node: "rigs", .. } => Failure::usage(e),
-        other => Failure::runtime(other),
-    })?;
+    let outcome =
+        crate::rigs::run(config, args.rigs, args.fd_data_bitrate).map_err(|e| match e {
+            sim::SimError::Plan(e) => Failure::usage(e),
+            e @ sim::SimError::Node { node: "rigs", .. } => Failure::usage(e),
+            other => Failure::runtime(other),
+        })?;
     fs::create_dir_all(&args.out)
         .with_context(|| format!("--out {}", args.out.display()))
         .map_err(Failure::runtime)?;
@@ -372,6 +377,7 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
         "rigs": outcome.rigs,
         "bus_load": outcome.bus_load,
         "bitrate": config.bus.bitrate,
+        "fd_data_bitrate": args.fd_data_bitrate,
         "sample_period_s": config.timing.sample_period_s,
     });
     let summary = args.out.join("summary.json");
@@ -382,9 +388,12 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
         println!("{json:#}");
     } else {
         println!(
-            "controller sim --rigs {}: one bus at {} bit/s, Ts = {} ms, bus load {:.1} %",
+            "controller sim --rigs {}: one bus at {} bit/s{}, Ts = {} ms, bus load {:.1} %",
             outcome.rigs.len(),
             config.bus.bitrate,
+            args.fd_data_bitrate.map_or(String::new(), |d| format!(
+                " (CAN FD, data phase {d} bit/s)"
+            )),
             config.timing.sample_period_s * 1e3,
             outcome.bus_load * 100.0
         );
