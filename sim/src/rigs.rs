@@ -101,6 +101,183 @@ pub struct RigsOutcome {
     pub bus_load: f64,
     /// Virtual duration of the whole run.
     pub elapsed: Duration,
+    /// Per message class, the response-time analysis's bound against the simulated worst
+    /// case.
+    pub analysis: Vec<ClassLatency>,
+}
+
+/// The message classes of the rigs' loops, as the analysis and the table name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Class {
+    /// Every rig's SYNC.
+    Sync,
+    /// The encoders' TPDO1s.
+    Encoder,
+    /// The controllers' commands (drive RPDO1).
+    Command,
+    /// The drives' TPDO1 and TPDO2.
+    DriveTpdo,
+    /// Every node's heartbeat (in the analysis, not in the table: no deadline in the loop).
+    Heartbeat,
+}
+
+impl Class {
+    /// The classes the table reports, in its order.
+    pub const REPORTED: [Class; 4] = [
+        Class::Sync,
+        Class::Encoder,
+        Class::Command,
+        Class::DriveTpdo,
+    ];
+
+    /// The name in the table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Class::Sync => "SYNC",
+            Class::Encoder => "encoder",
+            Class::Command => "command",
+            Class::DriveTpdo => "drive TPDO",
+            Class::Heartbeat => "heartbeat",
+        }
+    }
+}
+
+/// The worst latency of one message class from the cycle's critical instant (the SYNC grid
+/// point, where every rig's controller queues its SYNC) to the end of a frame, µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClassLatency {
+    pub class: Class,
+    /// The response-time analysis's bound, the largest over the rigs' messages of the class
+    /// (`None`: the analysis finds no bound).
+    pub predicted_us: Option<f64>,
+    /// The largest on the simulated bus once every rig's loop runs.
+    pub simulated_us: Option<f64>,
+}
+
+impl ClassLatency {
+    /// The bound over the simulated worst case, less one (0.05 = 5 % pessimistic); negative
+    /// when the simulation exceeds the bound.
+    pub fn pessimism(&self) -> Option<f64> {
+        match (self.predicted_us, self.simulated_us) {
+            (Some(p), Some(s)) if s > 0.0 => Some(p / s - 1.0),
+            _ => None,
+        }
+    }
+}
+
+/// The periodic messages of `configs`' rigs in their loops, each with its class: per rig the
+/// SYNC, the drive's TPDO1 and TPDO2, the command, both encoders' TPDO1 (every SYNC period)
+/// and the four heartbeats (drive, encoders, controller). All are taken as queued at the
+/// cycle's critical instant with no jitter, which is what the simulated rigs do: every SYNC
+/// on the one grid point, the rest queued inside the busy period those SYNCs start. On CAN FD
+/// (`fd_data_bitrate`) every frame is an FD frame with BRS.
+pub fn message_set(
+    configs: &[rig::Config],
+    fd_data_bitrate: Option<u32>,
+) -> Vec<(Class, timing::rta::Message)> {
+    let mut set = Vec::new();
+    for config in configs {
+        let c = &config.catalogue;
+        let cycle_ns = u64::from(c.sync.period_us) * 1000;
+        let heartbeat_ns = u64::from(c.heartbeat.period_ms) * 1_000_000;
+        let message = |cob: protocol::id::CobId, len: usize, period_ns: u64| timing::rta::Message {
+            priority: timing::rta::arbitration_key(u32::from(cob.raw()), false, false),
+            extended: false,
+            max_len: u8::try_from(len).unwrap_or(u8::MAX),
+            period_ns,
+            jitter_ns: 0,
+            fd_data_bitrate,
+        };
+        let sync_len = usize::from(c.sync.counter_overflow > 0);
+        set.push((Class::Sync, message(c.sync.cob_id, sync_len, cycle_ns)));
+        for (class, cob, pdo) in [
+            (Class::DriveTpdo, c.drive_tpdo1_cob_id(), &c.drive_tpdo1),
+            (Class::DriveTpdo, c.drive_tpdo2_cob_id(), &c.drive_tpdo2),
+            (Class::Command, c.drive_rpdo1_cob_id(), &c.drive_rpdo1),
+            (
+                Class::Encoder,
+                c.cart_encoder_tpdo1_cob_id(),
+                &c.cart_encoder_tpdo1,
+            ),
+            (
+                Class::Encoder,
+                c.pendulum_encoder_tpdo1_cob_id(),
+                &c.pendulum_encoder_tpdo1,
+            ),
+        ] {
+            if !pdo.mapping.is_empty() {
+                set.push((class, message(cob, pdo.mapping.byte_len(), cycle_ns)));
+            }
+        }
+        let n = c.nodes;
+        if heartbeat_ns > 0 {
+            for node in [n.drive, n.cart_encoder, n.pendulum_encoder, n.master] {
+                let cob = protocol::id::CobId::heartbeat(node);
+                set.push((Class::Heartbeat, message(cob, 1, heartbeat_ns)));
+            }
+        }
+    }
+    set
+}
+
+/// The analysis's bound and the simulated worst case per reported class: frames of the
+/// record from `steady_from` on, their latency the time since the last critical instant
+/// (the grid `origin + (j + ½)·Ts`).
+fn class_latencies(
+    configs: &[rig::Config],
+    fd_data_bitrate: Option<u32>,
+    frames: &[TapRecord],
+    origin: Timestamp,
+    steady_from: Timestamp,
+) -> Vec<ClassLatency> {
+    let base = &configs[0];
+    let set = message_set(configs, fd_data_bitrate);
+    let messages: Vec<_> = set.iter().map(|&(_, m)| m).collect();
+    let bounds = timing::rta::analyse(&messages, base.bus.bitrate);
+    let class_of: std::collections::HashMap<u64, Class> =
+        set.iter().map(|&(class, m)| (m.priority, class)).collect();
+    let period_ns = u64::from(base.catalogue.sync.period_us) * 1000;
+    let half_ns = period_ns / 2;
+    let mut simulated: std::collections::HashMap<Class, f64> = std::collections::HashMap::new();
+    for r in frames
+        .iter()
+        .filter(|r| !r.corrupted && r.timestamp >= steady_from)
+    {
+        let key = timing::rta::arbitration_key(
+            r.frame.raw_id(),
+            r.frame.is_extended(),
+            r.frame.is_remote(),
+        );
+        let Some(&class) = class_of.get(&key) else {
+            continue;
+        };
+        let since = nanos(r.timestamp).saturating_sub(nanos(origin));
+        let latency_ns = (since + period_ns - half_ns) % period_ns.max(1);
+        let us = latency_ns as f64 / 1e3;
+        let worst = simulated.entry(class).or_insert(0.0);
+        *worst = worst.max(us);
+    }
+    Class::REPORTED
+        .iter()
+        .map(|&class| {
+            let mut responses = set
+                .iter()
+                .zip(&bounds)
+                .filter(|((c, _), _)| *c == class)
+                .map(|(_, b)| b.response_us);
+            let predicted = responses
+                .try_fold(None::<f64>, |worst, r| {
+                    r.map(|r| Some(worst.map_or(r, |w| w.max(r))))
+                })
+                .flatten();
+            ClassLatency {
+                class,
+                predicted_us: predicted,
+                simulated_us: simulated.get(&class).copied(),
+            }
+        })
+        .collect()
 }
 
 /// The configuration of rig `k` of several: the catalogue of block `k`, encoder seed
@@ -311,7 +488,33 @@ async fn run_async(
             timing: rig_timing(catalogue, &control_frames),
         });
     }
+    // Steady state: every rig's loop has sent its first command (the commissioning SDOs of
+    // the slower rigs are over), one cycle on.
+    let first_command = |c: &rig::Config| {
+        let cob = u32::from(c.catalogue.drive_rpdo1_cob_id().raw());
+        control_frames
+            .iter()
+            .find(|r| r.frame.raw_id() == cob)
+            .map(|r| r.timestamp)
+    };
+    let origin = Timestamp::new(epoch);
+    let steady_from = configs
+        .iter()
+        .map(first_command)
+        .collect::<Option<Vec<_>>>()
+        .and_then(|t| t.into_iter().max())
+        .map_or(Timestamp::new(Duration::MAX), |t| {
+            t + Duration::from_secs_f64(base.timing.sample_period_s)
+        });
+    let analysis = class_latencies(
+        &configs,
+        fd_data_bitrate,
+        &control_frames,
+        origin,
+        steady_from,
+    );
     Ok(RigsOutcome {
+        analysis,
         rigs,
         control_frames,
         control_bus: base.bus.control.clone(),

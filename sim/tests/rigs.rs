@@ -51,6 +51,18 @@ fn three_rigs_balance_on_one_bus() {
     let command = |k: usize| out.rigs[k].timing.command_us.unwrap();
     assert!(encoder(0) < encoder(1) && encoder(1) < encoder(2));
     assert!(command(0) < command(1) && command(1) < command(2));
+
+    // The response-time analysis bounds every class's simulated worst case (from the SYNC
+    // grid point), pessimistic by the worst-case stuff bits and one blocking frame.
+    let classes: Vec<_> = out.analysis.iter().map(|c| c.class).collect();
+    assert_eq!(classes, rigs::Class::REPORTED);
+    for c in &out.analysis {
+        let (bound, simulated) = (c.predicted_us.unwrap(), c.simulated_us.unwrap());
+        assert!(bound >= simulated, "{c:?}");
+        if c.class != rigs::Class::Sync {
+            assert!(c.pessimism().unwrap() < 0.25, "{c:?}");
+        }
+    }
 }
 
 #[test]

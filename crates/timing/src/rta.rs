@@ -14,6 +14,12 @@
 //!   `w_m(q) = B_m + q·C_m + Σ_{k ∈ hp(m)} ⌈(w_m(q) + J_k + τ_bit)/T_k⌉·C_k` (eq. 15) and the
 //!   response time `R_m(q) = J_m + w_m(q) − q·T_m + C_m` (eq. 16); `R_m = max_q R_m(q)`.
 //!
+//! A CAN FD frame with bit-rate switching ([`Message::fd_data_bitrate`]) takes the CAN FD
+//! worst case instead of eq. 1: its arbitration bits (SOF to BRS) and its tail (CRC delimiter,
+//! ACK, EOF, intermission) at the nominal rate, the rest at the data rate, with the worst-case
+//! stuff bits of each phase ([`protocol::bits::fd_frame_bits`]); arbitration, blocking and
+//! the fixed points are the same.
+//!
 //! Deadlines are implicit (`D_m = T_m`). Arithmetic is in integer picoseconds, so the ceilings
 //! are exact. A message set with utilisation ≥ 1 has an unbounded busy period; the analysis then
 //! reports no bound for the messages whose busy period does not close.
@@ -33,6 +39,35 @@ pub struct Message {
     pub period_ns: u64,
     /// Queuing jitter `J_m` in ns.
     pub jitter_ns: u64,
+    /// `Some(rate)`: a CAN FD frame with bit-rate switching, its data phase at `rate` bit/s;
+    /// `None`: a classic frame.
+    pub fd_data_bitrate: Option<u32>,
+}
+
+impl Message {
+    /// The worst-case transmission time `C_m` in ps, the nominal bit time being `tau` ps.
+    fn transmission_ps(&self, tau: u64) -> u64 {
+        match self.fd_data_bitrate {
+            None => worst_case_bits(self.extended, self.max_len) * tau,
+            Some(data_bitrate) => {
+                let id = if self.extended {
+                    embedded_can::Id::Extended(embedded_can::ExtendedId::ZERO)
+                } else {
+                    embedded_can::Id::Standard(embedded_can::StandardId::ZERO)
+                };
+                let payload = [0u8; protocol::bits::FD_MAX_LEN];
+                let len = usize::from(self.max_len).min(payload.len());
+                let bits = protocol::bits::fd_frame_bits(
+                    id,
+                    true,
+                    &payload[..len],
+                    protocol::bits::Stuffing::WorstCase,
+                );
+                let data_tau = 1_000_000_000_000u64.div_ceil(u64::from(data_bitrate.max(1)));
+                u64::from(bits.nominal) * tau + u64::from(bits.data) * data_tau
+            }
+        }
+    }
 }
 
 /// The bound of one message.
@@ -96,10 +131,7 @@ pub fn analyse(messages: &[Message], bitrate: u32) -> Vec<Bound> {
     // τ_bit in picoseconds, rounded up (exact for the usual bit rates).
     let tau = 1_000_000_000_000u64.div_ceil(u64::from(bitrate));
     let ps = |ns: u64| ns.saturating_mul(1000);
-    let c: Vec<u64> = messages
-        .iter()
-        .map(|m| worst_case_bits(m.extended, m.max_len) * tau)
-        .collect();
+    let c: Vec<u64> = messages.iter().map(|m| m.transmission_ps(tau)).collect();
     let us = |p: u64| p as f64 / 1e6;
 
     messages
@@ -218,7 +250,26 @@ mod test {
             max_len: len,
             period_ns: period_us * 1000,
             jitter_ns: jitter_us * 1000,
+            fd_data_bitrate: None,
         }
+    }
+
+    /// An 8-byte FD frame with BRS at 1/5 Mbit/s: 17 arbitration bits + ⌊16/4⌋ = 4 stuff bits
+    /// and the 12-bit tail (ACK slot, ACK delimiter, EOF, intermission) at 1 µs; ESI, DLC and
+    /// 64 data bits (69), the worst-case stuff bits of the whole stuffed region less those of
+    /// the arbitration (⌊(17 + 69 − 1)/4⌋ − 4 = 17), stuff count, CRC-17, fixed stuff bits and
+    /// the CRC delimiter (4 + 17 + 6 + 1 = 28) at 200 ns: 33 µs + 114 · 0.2 µs = 55.8 µs.
+    #[test]
+    fn an_fd_frame_with_brs_has_its_phases_at_their_rates() {
+        let fd = Message {
+            fd_data_bitrate: Some(5_000_000),
+            ..message(1, 8, 10_000, 0)
+        };
+        let bounds = analyse(&[fd, message(2, 8, 10_000, 0)], 1_000_000);
+        assert_eq!(bounds[0].transmission_us, 55.8);
+        assert_eq!(bounds[1].transmission_us, 135.0);
+        assert_eq!(bounds[0].blocking_us, 135.0);
+        assert_eq!(bounds[1].response_us, Some(55.8 + 135.0));
     }
 
     /// Three 8-byte messages at 125 kbit/s (τ = 8 µs, C = 135 τ = 1080 µs), periods 2700,

@@ -378,6 +378,7 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
         "bus_load": outcome.bus_load,
         "bitrate": config.bus.bitrate,
         "fd_data_bitrate": args.fd_data_bitrate,
+        "analysis": outcome.analysis,
         "sample_period_s": config.timing.sample_period_s,
     });
     let summary = args.out.join("summary.json");
@@ -439,6 +440,25 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
             candump_path.display(),
             summary.display()
         );
+        println!("  response-time analysis, worst critical instant → end of frame per class, µs:");
+        println!(
+            "  {:>10} {:>9} {:>9} {:>10}",
+            "class", "bound", "simulated", "pessimism"
+        );
+        for c in &outcome.analysis {
+            let verdict = match (c.predicted_us, c.simulated_us) {
+                (Some(p), Some(s)) if s > p => "  FINDING: simulated above the bound",
+                _ => "",
+            };
+            println!(
+                "  {:>10} {:>9} {:>9} {:>10}{verdict}",
+                c.class.name(),
+                us(c.predicted_us),
+                us(c.simulated_us),
+                c.pessimism()
+                    .map_or("-".to_owned(), |p| format!("{:+.1} %", p * 100.0)),
+            );
+        }
     }
     let failed = outcome
         .rigs
