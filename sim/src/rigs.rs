@@ -16,7 +16,9 @@
 //! The module owns the rigs' composition and the per-rig verdict: whether every cycle of a rig
 //! met its deadline (both encoder frames and the command on the bus within the period after
 //! its SYNC), and its worst latency per message class, read from the control bus's record
-//! with the timing crate's cycle analysis. It never writes files.
+//! with the timing crate's cycle analysis; and, per message class, the timing crate's
+//! response-time bound for the rigs' message set ([`message_set`]) against the worst latency
+//! from the critical instant the simulation shows ([`ClassLatency`]). It never writes files.
 
 use std::time::Duration;
 

@@ -142,15 +142,6 @@ impl<N: Node> Rigs<N> {
                 .map(|(at, state, _)| (at, state, block)),
         );
     }
-
-    /// The blocks whose nodes' own filters accept `frame`.
-    fn receivers<'a>(&'a self, frame: &'a Frame) -> impl Iterator<Item = usize> + 'a {
-        self.filters
-            .iter()
-            .enumerate()
-            .filter(|(_, filters)| filters.iter().any(|f| f.matches(frame)))
-            .map(|(k, _)| k)
-    }
 }
 
 impl<N: Node> Node for Rigs<N> {
@@ -183,9 +174,11 @@ impl<N: Node> Node for Rigs<N> {
     }
 
     fn handle(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput) {
-        let receivers: Vec<usize> = self.receivers(frame).collect();
-        for k in receivers {
-            self.call(k, out, |node, out| node.handle(now, frame, out));
+        for k in 0..self.nodes.len() {
+            // What rig k's node would get behind its own receive filters.
+            if self.filters[k].iter().any(|f| f.matches(frame)) {
+                self.call(k, out, |node, out| node.handle(now, frame, out));
+            }
         }
     }
 
