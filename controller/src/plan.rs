@@ -188,11 +188,13 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
     let predictive = match c.law {
         rig::Law::Lqr => None,
         rig::Law::Mpc => Some(predictive(
-            &discrete,
+            &plant,
+            ts,
             &q_diag,
             c,
             delay_steps,
-            layout.position[0],
+            [layout.position[0], layout.position[1]],
+            (config.plant.kind == PlantKind::Cart).then_some(&config.plant.cart),
         )?),
     };
 
@@ -311,14 +313,59 @@ fn design_gains(
 
 /// The predictive law over the model the gains were designed on, in the law's coordinates:
 /// `[x − x_ref; u_prev (delay_steps = 1); z (integral action)]` with `z⁺ = z + Ts·(x_p − r)`,
-/// p = `position` (the constrained state too), the LQR's weights, and the configured limits.
+/// p = the position (the constrained state too), the LQR's weights, and the configured limits;
+/// `indices` are the position's and the pendulum angle's, `servo` the cart's servo (None: the
+/// rotary plant).
 fn predictive(
+    plant: &Plant,
+    ts: f64,
+    q_diag: &[f64],
+    c: &rig::ControllerConfig,
+    delay_steps: usize,
+    indices: [usize; 2],
+    servo: Option<&plant::CartParams>,
+) -> Result<Predictive, design::DesignError> {
+    let mpc = &c.mpc;
+    // The cart's pendulum row linearised about |φ| = φ₀ instead of upright: gravity's
+    // sin φ₀/φ₀ and the cart acceleration's cos φ₀ (the rotary plant keeps its one model).
+    let mut angles = vec![0.0];
+    if servo.is_some() {
+        angles.extend(mpc.schedule_deg.iter().map(|d| d.to_radians()));
+    }
+    let mut programs = Vec::with_capacity(angles.len());
+    for &angle in &angles {
+        let mut scaled = plant.clone();
+        if angle != 0.0 {
+            let (sin, cos) = f64::sin_cos(angle);
+            scaled.a[(3, 2)] *= sin / angle;
+            scaled.a[(3, 1)] *= cos;
+            scaled.b[(3, 0)] *= cos;
+        }
+        let discrete = design::discretize(&scaled, ts)?;
+        programs.push((
+            angle,
+            program(&discrete, q_diag, c, delay_steps, indices[0], servo)?,
+        ));
+    }
+    Ok(Predictive::new(
+        programs,
+        plant.a.nrows(),
+        indices[1],
+        delay_steps == 1,
+        c.integral,
+        mpc.fail_every,
+    ))
+}
+
+/// The program of one linearisation (see [`predictive`]).
+fn program(
     discrete: &design::Discrete,
     q_diag: &[f64],
     c: &rig::ControllerConfig,
     delay_steps: usize,
     position: usize,
-) -> Result<Predictive, design::DesignError> {
+    servo: Option<&plant::CartParams>,
+) -> Result<design::Mpc, design::DesignError> {
     let n = discrete.f.nrows();
     let model = discrete.with_input_delay(delay_steps);
     let m = model.f.nrows();
@@ -337,20 +384,35 @@ fn predictive(
         q[(m, m)] = c.integral_weight;
     }
     let mpc = &c.mpc;
+    let mut u_max = c.u_max;
+    let mut limits = vec![design::StateLimit::on_state(
+        size,
+        position,
+        mpc.position_limit_or(c.soft_limit),
+    )];
+    if let Some(servo) = servo.filter(|_| mpc.servo_limits) {
+        // Inside these the servo is the first-order lag of the model: its velocity reference
+        // K·u is not clipped, nor its acceleration (K·u_prev − ẋ)/T while u_prev is in flight.
+        u_max = u_max.min(servo.velocity_limit_m_s / servo.servo_gain.abs());
+        if delay_steps == 1 {
+            let mut coefficients = vec![0.0; size];
+            coefficients[1] = -1.0;
+            coefficients[n] = servo.servo_gain;
+            limits.push(design::StateLimit {
+                coefficients,
+                limit: servo.acceleration_limit_m_s2 * servo.servo_time_constant_s,
+            });
+        }
+    }
     let spec = design::MpcSpec {
         horizon: mpc.horizon,
-        u_max: c.u_max,
+        block: mpc.block_samples,
+        fine_stages: mpc.fine_stages,
+        u_max,
         rate_limit: mpc.rate_limit_per_s.map(|r| r * discrete.ts),
-        position: Some((position, mpc.position_limit_or(c.soft_limit))),
+        limits,
         slack_weight: mpc.slack_weight,
         max_iterations: mpc.max_iterations,
     };
-    let program = design::Mpc::new(&f, &g, &q, c.r, spec)?;
-    Ok(Predictive::new(
-        program,
-        n,
-        delay_steps == 1,
-        c.integral,
-        mpc.fail_every,
-    ))
+    design::Mpc::new(&f, &g, &q, c.r, spec)
 }

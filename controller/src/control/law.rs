@@ -59,10 +59,14 @@ impl MpcMark {
     }
 }
 
-/// The predictive part of a law: the program, and which of the law's states it predicts.
+/// The predictive part of a law: the programs, and which of the law's states they predict.
 #[derive(Debug, Clone)]
 pub struct Predictive {
-    mpc: Mpc,
+    /// The programs by the pendulum angle (rad, ≥ 0) of their linearisation; the one nearest
+    /// the estimate's |angle| runs.
+    programs: Vec<(f64, Mpc)>,
+    /// Index of the pendulum angle in the plant state.
+    angle_index: usize,
     /// The program's state holds the command in flight after the plant state.
     in_flight: bool,
     /// The program's state ends with the integral of the position error.
@@ -75,12 +79,21 @@ pub struct Predictive {
 }
 
 impl Predictive {
-    /// The predictive part over `mpc`, whose state is `[x − x_ref; u_prev if in_flight;
-    /// z if integral]`; every `fail_every`-th solve counts as failed (0: never).
-    pub fn new(mpc: Mpc, states: usize, in_flight: bool, integral: bool, fail_every: u32) -> Self {
+    /// The predictive part over `programs` (by the angle of their linearisation, at least
+    /// one), whose state is `[x − x_ref; u_prev if in_flight; z if integral]`, the pendulum
+    /// angle at `angle_index` of x; every `fail_every`-th solve counts as failed (0: never).
+    pub fn new(
+        programs: Vec<(f64, Mpc)>,
+        states: usize,
+        angle_index: usize,
+        in_flight: bool,
+        integral: bool,
+        fail_every: u32,
+    ) -> Self {
         let size = states + usize::from(in_flight) + usize::from(integral);
         Predictive {
-            mpc,
+            programs,
+            angle_index,
             in_flight,
             integral,
             fail_every,
@@ -173,11 +186,15 @@ impl Law {
             }
             p.solves += 1;
             let injected = p.fail_every > 0 && p.solves % u64::from(p.fail_every) == 0;
-            let solve = if injected {
-                Solve::Failed { iterations: 0 }
-            } else {
-                p.mpc
-                    .solve(&p.xi, self.in_flight, reference[self.position_index])
+            let angle = x.get(p.angle_index).map_or(0.0, |a| a.abs());
+            let program = p
+                .programs
+                .iter_mut()
+                .min_by(|a, b| (a.0 - angle).abs().total_cmp(&(b.0 - angle).abs()))
+                .map(|(_, mpc)| mpc);
+            let solve = match program {
+                Some(mpc) if !injected => mpc.solve(&p.xi, self.in_flight, reference.as_slice()),
+                _ => Solve::Failed { iterations: 0 },
             };
             mpc = Some(match solve {
                 Solve::Solved { u, iterations } => {
@@ -298,6 +315,29 @@ mod test {
             "on its bound the command counts as saturated"
         );
         assert!(matches!(last.mpc, Some(MpcMark::Solved { .. })));
+    }
+
+    #[test]
+    fn the_program_of_the_nearest_linearisation_runs() {
+        let upright = cart_plan(|c| c.controller.law = rig::Law::Mpc);
+        let scheduled = cart_plan(|c| {
+            c.controller.law = rig::Law::Mpc;
+            c.controller.mpc.schedule_deg = vec![30.0];
+        });
+        let reference = DVector::zeros(4);
+        let command = |plan: &crate::plan::Plan, angle: f64| {
+            let x = DVector::from_vec(vec![0.0, 0.0, angle, 0.0]);
+            plan.law().compute(&x, &reference).u
+        };
+        // 10° is nearer 0° than 30°: the upright program; 25° is nearer 30°.
+        let small = 10f64.to_radians();
+        assert_eq!(command(&upright, small), command(&scheduled, small));
+        let large = (-25f64).to_radians();
+        let (a, b) = (command(&upright, large), command(&scheduled, large));
+        assert!(
+            (a - b).abs() > 1e-3,
+            "the 30° model must change the command at −25°: {a} vs {b}"
+        );
     }
 
     #[test]

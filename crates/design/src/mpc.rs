@@ -1,26 +1,31 @@
 //! Constrained linear model predictive control: the quadratic program of one sample and its
 //! solution.
 //!
-//! Over a horizon of N samples the inputs `U = [u₀ … u_{N−1}]` minimise
-//! `Σ_{k<N} (ξₖᵀQξₖ + R·uₖ²) + ξ_Nᵀ P ξ_N` with `ξ_{k+1} = F ξₖ + G uₖ`, P the DARE solution of
-//! (F, G, Q, R), so that without active constraints the first input is the DLQR command for any
-//! horizon. The program is sparse: the predicted states are variables beside the inputs, tied by
-//! the model as equalities, so its size grows with N and not with N² (N = 100, 1 s ahead,
-//! solves in about 3 ms). One slack ε ≥ 0
-//! softens the position constraint so that the program stays feasible from any state; its
-//! weight w enters as `w·(ε + ε²)`, the linear part so that the optimum keeps the limit whenever
-//! it can (a quadratic penalty alone lets small violations through). Constraints:
-//! `|uₖ| ≤ u_max`, `|uₖ − uₖ₋₁| ≤ rate` (u₋₁ the command in flight) and
-//! `|pₖ + offset| ≤ limit + ε` on one state p of every predicted ξ₁ … ξ_N.
+//! Over a horizon of N stages the inputs `U = [u₀ … u_{N−1}]` minimise
+//! `Σ_{k<N} sₖ·(ξₖᵀQξₖ + R·uₖ²) + ξ_Nᵀ P ξ_N` with `ξ_{k+1} = Fₖ ξₖ + Gₖ uₖ`, P the DARE
+//! solution of (F, G, Q, R). A stage is one sample (`Fₖ = F`, `Gₖ = G`) or, with move blocking,
+//! sₖ samples with the input held (`F^s`, `Σ_{i<s} F^i G`): the first stages are single samples,
+//! the later ones blocks, so the program looks further ahead at the same size. With single
+//! samples and no active constraint the first input is the DLQR command for any horizon. The
+//! program is sparse: the predicted states are variables beside the inputs, tied by the model
+//! as equalities, so its size grows with N and not with N². One slack ε ≥ 0 softens the state
+//! limits so that the program stays feasible from any state; its weight w enters as
+//! `w·(ε + ε²)`, the linear part so that the optimum keeps the limits whenever it can (a
+//! quadratic penalty alone lets small violations through). Constraints: `|uₖ| ≤ u_max`,
+//! `|uₖ − uₖ₋₁| ≤ rate` (u₋₁ the command in flight) and, for every [`StateLimit`] c,
+//! `|c·(ξₖ + r)| ≤ limit + ε` on every predicted ξ₁ … ξ_N (r the reference ξ is the error from:
+//! the cart's travel, the servo's acceleration as a combination of velocity and command in
+//! flight).
 //!
 //! # Solver
 //!
 //! Clarabel (interior point, pure Rust, Apache-2.0): it builds on a fresh machine with cargo
 //! alone and solves this program (N = 30, 5 states: 181 variables, 150 equalities, 121
-//! inequalities) in 9–12 iterations, about 0.3 ms on the development machine (N = 100: 3 ms).
-//! Its warm start is the data update: the solver and the symbolic factorisation of its KKT
-//! system are kept from sample to sample and only b is rewritten (an interior-point method
-//! gains little from a primal starting point, which Clarabel does not take). The alternatives:
+//! inequalities) in 9–12 iterations. Its warm start is the data update: the solver and the
+//! symbolic factorisation of its KKT system are kept from sample to sample and only b is
+//! rewritten. Clarabel 0.11 takes no starting point (no primal or dual initial iterate in its
+//! interface), so the shifted last solution cannot be handed over; an interior-point method
+//! gains little from one anyway, as its iterates must start inside the cone. The alternatives:
 //! OSQP (ADMM, warm-starts from a primal-dual point) builds its bundled C library with CMake, a
 //! system package a fresh machine lacks; `quadprog` (Goldfarb–Idnani, pure Rust) is a 0.0.x
 //! release of one author with no warm start.
@@ -39,21 +44,70 @@ use crate::error::{DesignError, Result};
 use crate::linalg::{check_finite, check_shape, check_square, symmetrize};
 use crate::riccati::dare;
 
+/// A linear limit on every predicted state: `|c·(ξₖ + r) | ≤ limit + ε` for k = 1 … N, with r
+/// the reference the law regulates about (zero beyond its length) and ε the shared slack.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateLimit {
+    /// The coefficients c (one per state of ξ).
+    pub coefficients: Vec<f64>,
+    /// The bound, in the units of `c·ξ`.
+    pub limit: f64,
+}
+
+impl StateLimit {
+    /// The limit `|ξ[index]| ≤ limit` on one state of `states`.
+    pub fn on_state(states: usize, index: usize, limit: f64) -> StateLimit {
+        let mut coefficients = vec![0.0; states];
+        if index < states {
+            coefficients[index] = 1.0;
+        }
+        StateLimit {
+            coefficients,
+            limit,
+        }
+    }
+}
+
 /// The constraints and budget of the predictive law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MpcSpec {
-    /// Prediction horizon N, in samples.
+    /// Prediction horizon N, in stages (see `block`).
     pub horizon: usize,
+    /// Samples per stage after the first `fine_stages` (move blocking: the input is held over
+    /// a stage); 1 predicts every sample.
+    pub block: usize,
+    /// Stages of one sample at the start of the horizon when `block` > 1.
+    pub fine_stages: usize,
     /// Input limit ±u_max.
     pub u_max: f64,
     /// Largest input change per sample (None: unlimited).
     pub rate_limit: Option<f64>,
-    /// The constrained state: its index and ±limit (None: no state constraint).
-    pub position: Option<(usize, f64)>,
-    /// Weight w of the soft state constraint's slack ε, in the cost as `w·(ε + ε²)`.
+    /// Soft limits on the predicted states (cart travel, servo acceleration, …).
+    pub limits: Vec<StateLimit>,
+    /// Weight w of the soft state constraints' slack ε, in the cost as `w·(ε + ε²)`.
     pub slack_weight: f64,
     /// Solver iterations allowed per sample.
     pub max_iterations: u32,
+}
+
+impl MpcSpec {
+    /// Samples covered by each stage of the horizon.
+    pub fn stage_samples(&self) -> Vec<usize> {
+        (0..self.horizon)
+            .map(|k| {
+                if self.block <= 1 || k < self.fine_stages.max(1) {
+                    1
+                } else {
+                    self.block
+                }
+            })
+            .collect()
+    }
+
+    /// Samples the horizon looks ahead.
+    pub fn predicted_samples(&self) -> usize {
+        self.stage_samples().iter().sum()
+    }
 }
 
 /// The outcome of one sample's solve.
@@ -74,9 +128,9 @@ pub struct Mpc {
     /// Hessian of the cost (upper triangle) and the constraint matrix, sparse.
     hessian: CscMatrix<f64>,
     constraints: CscMatrix<f64>,
-    /// Rows of the rate constraints and of the position constraints in `constraints`.
+    /// Rows of the rate constraints and of the state limits in `constraints`.
     rate_row: usize,
-    position_row: usize,
+    limit_row: usize,
     /// The cost's linear term (only on ε: the reference enters through ξ₀) and the
     /// constraints' right-hand side.
     q: Vec<f64>,
@@ -95,7 +149,7 @@ impl Clone for Mpc {
             hessian: self.hessian.clone(),
             constraints: self.constraints.clone(),
             rate_row: self.rate_row,
-            position_row: self.position_row,
+            limit_row: self.limit_row,
             q: self.q.clone(),
             b: self.b.clone(),
             predicted: self.predicted.clone(),
@@ -141,13 +195,26 @@ fn sparse(m: &DMatrix<f64>, upper: bool) -> CscMatrix<f64> {
     CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
 }
 
+/// The model of a stage of `samples` samples with the input held: `(F^s, Σ_{i<s} F^i G)`.
+fn held(f: &DMatrix<f64>, g: &DMatrix<f64>, samples: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = f.nrows();
+    let mut power = DMatrix::identity(n, n);
+    let mut input = DMatrix::zeros(n, 1);
+    for _ in 0..samples {
+        input += &power * g;
+        power = f * power;
+    }
+    (power, input)
+}
+
 impl Mpc {
     /// The program for `ξ⁺ = F ξ + G u` (one input) with weights Q, R, terminal cost the DARE
-    /// solution, under `spec`.
+    /// solution, under `spec`. A stage of s samples weighs its end state by s·Q and its input
+    /// by s·R (the terminal state by P alone).
     ///
     /// # Errors
-    /// Shape and finiteness errors, a horizon of 0, non-positive limits or weights, and the
-    /// DARE's errors for (F, G, Q, R).
+    /// Shape and finiteness errors, a horizon of 0, non-positive limits or weights, a limit of
+    /// the wrong length, and the DARE's errors for (F, G, Q, R).
     pub fn new(
         f: &DMatrix<f64>,
         g: &DMatrix<f64>,
@@ -162,72 +229,82 @@ impl Mpc {
         check_finite("G", g)?;
         let horizon = spec.horizon;
         if horizon == 0 {
-            return Err(parameter("horizon", 0.0, "must be at least 1 sample"));
+            return Err(parameter("horizon", 0.0, "must be at least 1 stage"));
+        }
+        if spec.block == 0 {
+            return Err(parameter("block", 0.0, "must be at least 1 sample"));
         }
         for (name, v) in [
             ("u_max", Some(spec.u_max)),
             ("rate_limit", spec.rate_limit),
-            ("position limit", spec.position.map(|(_, l)| l)),
             ("slack_weight", Some(spec.slack_weight)),
-        ] {
+        ]
+        .into_iter()
+        .chain(spec.limits.iter().map(|l| ("state limit", Some(l.limit))))
+        {
             if let Some(v) = v
                 && !(v.is_finite() && v > 0.0)
             {
                 return Err(parameter(name, v, "must be a finite number > 0"));
             }
         }
-        if let Some((i, _)) = spec.position
-            && i >= n
-        {
-            return Err(parameter(
-                "position state index",
-                i as f64,
-                &format!("must be below the {n} states"),
-            ));
+        for l in &spec.limits {
+            if l.coefficients.len() != n || !l.coefficients.iter().all(|c| c.is_finite()) {
+                return Err(parameter(
+                    "state limit coefficients",
+                    l.coefficients.len() as f64,
+                    &format!("must be {n} finite numbers, one per state"),
+                ));
+            }
         }
         let rm = DMatrix::from_element(1, 1, r);
         let terminal = symmetrize(&dare(f, g, q, &rm)?.x);
+        let samples = spec.stage_samples();
+        let coarse = held(f, g, spec.block);
 
         // Variables [u₀ … u_{N−1}, ξ₁ … ξ_N, ε]; u_k at k, ξ_k at N + (k − 1)·n.
         let state = |k: usize| horizon + (k - 1) * n;
         let slack = horizon * (n + 1);
         let vars = slack + 1;
         let mut p = DMatrix::zeros(vars, vars);
-        for k in 0..horizon {
-            p[(k, k)] = r;
+        for (k, &stage) in samples.iter().enumerate() {
+            p[(k, k)] = stage as f64 * r;
         }
         for k in 1..=horizon {
-            let weight = if k == horizon { &terminal } else { q };
-            p.view_mut((state(k), state(k)), (n, n)).copy_from(weight);
+            let weight = if k == horizon {
+                terminal.clone()
+            } else {
+                q * samples[k - 1] as f64
+            };
+            p.view_mut((state(k), state(k)), (n, n)).copy_from(&weight);
         }
         p[(slack, slack)] = spec.slack_weight;
 
         let equalities = horizon * n;
         let rate_row = equalities + 2 * horizon;
-        let position_row = rate_row
+        let limit_row = rate_row
             + if spec.rate_limit.is_some() {
                 2 * horizon
             } else {
                 0
             };
-        let rows = position_row
-            + if spec.position.is_some() {
-                2 * horizon
-            } else {
-                0
-            }
-            + 1;
+        let rows = limit_row + 2 * horizon * spec.limits.len() + 1;
         let mut a = DMatrix::zeros(rows, vars);
         let mut b = vec![0.0; rows];
-        // ξ_{k+1} − F ξ_k − G u_k = 0 (ξ₀ is data: its term is in b).
-        for k in 0..horizon {
+        // ξ_{k+1} − F_k ξ_k − G_k u_k = 0 (ξ₀ is data: its term is in b).
+        for (k, &stage) in samples.iter().enumerate() {
             let row = k * n;
+            let (fk, gk) = if stage == 1 {
+                (f, g)
+            } else {
+                (&coarse.0, &coarse.1)
+            };
             a.view_mut((row, state(k + 1)), (n, n))
                 .copy_from(&DMatrix::identity(n, n));
             if k > 0 {
-                a.view_mut((row, state(k)), (n, n)).copy_from(&(-f));
+                a.view_mut((row, state(k)), (n, n)).copy_from(&(-fk));
             }
-            a.view_mut((row, k), (n, 1)).copy_from(&(-g));
+            a.view_mut((row, k), (n, 1)).copy_from(&(-gk));
         }
         for k in 0..horizon {
             a[(equalities + k, k)] = 1.0;
@@ -247,11 +324,13 @@ impl Mpc {
                 b[rate_row + horizon + k] = rate;
             }
         }
-        if let Some((i, _)) = spec.position {
+        for (j, l) in spec.limits.iter().enumerate() {
             for k in 1..=horizon {
-                let row = position_row + k - 1;
-                a[(row, state(k) + i)] = 1.0;
-                a[(row + horizon, state(k) + i)] = -1.0;
+                let row = limit_row + 2 * horizon * j + k - 1;
+                for (i, &c) in l.coefficients.iter().enumerate() {
+                    a[(row, state(k) + i)] = c;
+                    a[(row + horizon, state(k) + i)] = -c;
+                }
                 a[(row, slack)] = -1.0;
                 a[(row + horizon, slack)] = -1.0;
             }
@@ -264,7 +343,7 @@ impl Mpc {
             hessian: sparse(&p, true),
             constraints: sparse(&a, false),
             rate_row,
-            position_row,
+            limit_row,
             q: {
                 // A linear term on ε besides the quadratic one makes the penalty exact: no
                 // violation is cheap, however small.
@@ -285,15 +364,16 @@ impl Mpc {
     }
 
     /// Solve for the state `xi` (length n), the command in flight `u_previous` and the
-    /// constrained state's offset (`|p + offset| ≤ limit`, e.g. the reference when ξ is an
-    /// error): the first input, or why there is none.
-    pub fn solve(&mut self, xi: &DVector<f64>, u_previous: f64, offset: f64) -> Solve {
+    /// reference `reference` that ξ is the error from (its first entries; the limits hold on
+    /// `ξ + reference`): the first input, or why there is none.
+    pub fn solve(&mut self, xi: &DVector<f64>, u_previous: f64, reference: &[f64]) -> Solve {
         let horizon = self.spec.horizon;
         let n = self.f.nrows();
         if xi.len() != n
+            || reference.len() > n
             || !xi.iter().all(|v| v.is_finite())
             || !u_previous.is_finite()
-            || !offset.is_finite()
+            || !reference.iter().all(|v| v.is_finite())
         {
             return Solve::Failed { iterations: 0 };
         }
@@ -305,10 +385,17 @@ impl Mpc {
             self.b[self.rate_row] = rate + u_previous;
             self.b[self.rate_row + horizon] = rate - u_previous;
         }
-        if let Some((_, limit)) = self.spec.position {
+        for (j, l) in self.spec.limits.iter().enumerate() {
+            let offset: f64 = l
+                .coefficients
+                .iter()
+                .zip(reference)
+                .map(|(c, r)| c * r)
+                .sum();
+            let row = self.limit_row + 2 * horizon * j;
             for k in 0..horizon {
-                self.b[self.position_row + k] = limit - offset;
-                self.b[self.position_row + horizon + k] = limit + offset;
+                self.b[row + k] = l.limit - offset;
+                self.b[row + horizon + k] = l.limit + offset;
             }
         }
         let solver = match self.solver.as_mut() {
@@ -381,7 +468,9 @@ mod tests {
             horizon,
             u_max: 10.0,
             rate_limit: None,
-            position: None,
+            block: 1,
+            fine_stages: 0,
+            limits: Vec::new(),
             slack_weight: 1e6,
             max_iterations: 50,
         }
@@ -399,7 +488,7 @@ mod tests {
             ] {
                 let lqr = -(&k * &xi)[0];
                 assert!(lqr.abs() < 10.0, "the test state must not saturate: {lqr}");
-                let Solve::Solved { u, .. } = mpc.solve(&xi, xi[4], 0.0) else {
+                let Solve::Solved { u, .. } = mpc.solve(&xi, xi[4], &[]) else {
                     panic!("no solution");
                 };
                 assert!((u - lqr).abs() < 1e-6, "N = {horizon}: {u} vs LQR {lqr}");
@@ -422,7 +511,7 @@ mod tests {
             ..spec(30)
         };
         let mut mpc = Mpc::new(&f, &g, &q, 1.0, tight).unwrap();
-        let Solve::Solved { u, .. } = mpc.solve(&xi, 0.0, 0.0) else {
+        let Solve::Solved { u, .. } = mpc.solve(&xi, 0.0, &[]) else {
             panic!("no solution");
         };
         assert!((u.abs() - 1.0).abs() < 1e-6, "input limit: {u} (LQR {lqr})");
@@ -432,12 +521,12 @@ mod tests {
             ..spec(30)
         };
         let mut mpc = Mpc::new(&f, &g, &q, 1.0, limited).unwrap();
-        let Solve::Solved { u, .. } = mpc.solve(&xi, 0.0, 0.0) else {
+        let Solve::Solved { u, .. } = mpc.solve(&xi, 0.0, &[]) else {
             panic!("no solution");
         };
         // The LQR asks for more than 0.1 from rest; the rate limit binds.
         assert!((u.abs() - 0.1).abs() < 1e-6, "rate limit: {u}");
-        let Solve::Solved { u, .. } = mpc.solve(&xi, 1.95, 0.0) else {
+        let Solve::Solved { u, .. } = mpc.solve(&xi, 1.95, &[]) else {
             panic!("no solution");
         };
         assert!(
@@ -481,13 +570,13 @@ mod tests {
             &q,
             1.0,
             MpcSpec {
-                position: Some((0, 0.1)),
+                limits: vec![StateLimit::on_state(5, 0, 0.1)],
                 ..spec(60)
             },
         )
         .unwrap();
         let peak = peak_position(&f, &g, start.clone(), |xi| {
-            match mpc.solve(xi, xi[4], 0.0) {
+            match mpc.solve(xi, xi[4], &[]) {
                 Solve::Solved { u, .. } => u,
                 other => panic!("{other:?}"),
             }
@@ -495,7 +584,7 @@ mod tests {
         assert!(peak <= 0.1 + 1e-3, "MPC peak |x| {peak} m, LQR {lqr} m");
         // About a reference at −0.02 m the limit is 0.12 m away in error coordinates: the cart
         // may run further than before, and no further than that.
-        let shifted = peak_position(&f, &g, start, |xi| match mpc.solve(xi, xi[4], -0.02) {
+        let shifted = peak_position(&f, &g, start, |xi| match mpc.solve(xi, xi[4], &[-0.02]) {
             Solve::Solved { u, .. } => u,
             other => panic!("{other:?}"),
         });
@@ -503,6 +592,63 @@ mod tests {
             shifted > peak + 0.01 && shifted <= 0.12 + 1e-3,
             "peak |x − r| {shifted} m about r = −0.02 m, {peak} m about 0"
         );
+    }
+
+    #[test]
+    fn a_limit_on_a_state_combination_holds() {
+        let (f, g, q) = cart();
+        // From rest the command in flight u₀ and the velocity ξ₁[1] = 0 (the previous command
+        // was 0): |u₀ − ẋ₁| ≤ 0.6 bounds the first command, as the servo's acceleration limit
+        // 60 m/s² (T = 10 ms, K = 1) would.
+        let xi = DVector::from_vec(vec![0.0, 0.0, 0.3, 0.0, 0.0]);
+        let mut coefficients = vec![0.0; 5];
+        coefficients[1] = -1.0;
+        coefficients[4] = 1.0;
+        let mut mpc = Mpc::new(
+            &f,
+            &g,
+            &q,
+            1.0,
+            MpcSpec {
+                limits: vec![StateLimit {
+                    coefficients,
+                    limit: 0.6,
+                }],
+                ..spec(30)
+            },
+        )
+        .unwrap();
+        let Solve::Solved { u, .. } = mpc.solve(&xi, 0.0, &[]) else {
+            panic!("no solution");
+        };
+        let k = dlqr(&f, &g, &q, &DMatrix::identity(1, 1)).unwrap().k;
+        let lqr = -(&k * &xi)[0];
+        assert!(lqr.abs() > 0.7, "the LQR must ask for more: {lqr}");
+        assert!((u.abs() - 0.6).abs() < 1e-6, "acceleration limit: {u}");
+    }
+
+    #[test]
+    fn move_blocking_looks_further_ahead() {
+        let spec_blocked = MpcSpec {
+            block: 5,
+            fine_stages: 4,
+            ..spec(20)
+        };
+        assert_eq!(
+            spec_blocked.stage_samples(),
+            [vec![1; 4], vec![5; 16]].concat()
+        );
+        assert_eq!(spec_blocked.predicted_samples(), 84);
+        // A stage of s samples is the model applied s times with the input held.
+        let (f, g, _) = cart();
+        let (fs, gs) = held(&f, &g, 3);
+        let xi = DVector::from_vec(vec![0.1, -0.2, 0.05, 0.3, 0.4]);
+        let mut stepped = xi.clone();
+        for _ in 0..3 {
+            stepped = &f * &stepped + &g * 0.7;
+        }
+        let direct = &fs * &xi + &gs * 0.7;
+        assert!((direct - stepped).amax() < 1e-12);
     }
 
     #[test]
@@ -515,15 +661,15 @@ mod tests {
             1.0,
             MpcSpec {
                 max_iterations: 1,
-                position: Some((0, 0.1)),
+                limits: vec![StateLimit::on_state(5, 0, 0.1)],
                 ..spec(30)
             },
         )
         .unwrap();
         let xi = DVector::from_vec(vec![0.09, 0.4, 0.1, 0.0, 0.4]);
-        assert_eq!(mpc.solve(&xi, 0.4, 0.0), Solve::Capped { iterations: 1 });
+        assert_eq!(mpc.solve(&xi, 0.4, &[]), Solve::Capped { iterations: 1 });
         let nan = DVector::from_vec(vec![f64::NAN, 0.0, 0.0, 0.0, 0.0]);
-        assert_eq!(mpc.solve(&nan, 0.0, 0.0), Solve::Failed { iterations: 0 });
+        assert_eq!(mpc.solve(&nan, 0.0, &[]), Solve::Failed { iterations: 0 });
         assert!(matches!(
             Mpc::new(&f, &g, &q, 1.0, spec(0)),
             Err(DesignError::Parameter { .. })

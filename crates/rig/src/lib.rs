@@ -494,8 +494,22 @@ pub enum Law {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcConfig {
-    /// Prediction horizon, in samples.
+    /// Prediction horizon, in stages (`block_samples` samples each after the first
+    /// `fine_stages`).
     pub horizon: usize,
+    /// Samples per stage after the first `fine_stages`, the input held over each (move
+    /// blocking: a longer look ahead for the same program size); 1 predicts every sample.
+    pub block_samples: usize,
+    /// Stages of one sample at the start of the horizon when `block_samples` > 1.
+    pub fine_stages: usize,
+    /// Keep the cart's servo in its linear range: the command within the velocity limit and
+    /// the acceleration the command in flight asks for within the acceleration limit
+    /// (`plant.cart`; the rotary plant's input is the voltage alone).
+    pub servo_limits: bool,
+    /// Pendulum angles, in degrees, about which the cart's model is linearised besides upright
+    /// (gravity scaled by sin φ₀/φ₀, the cart's acceleration by cos φ₀); each cycle solves the
+    /// program of the angle nearest the estimate's |φ|. Empty: upright alone.
+    pub schedule_deg: Vec<f64>,
     /// Solver iterations allowed per cycle (the compute budget); a solve that needs more falls
     /// back to the LQR command for that cycle.
     pub max_iterations: u32,
@@ -515,6 +529,10 @@ impl Default for MpcConfig {
     fn default() -> Self {
         MpcConfig {
             horizon: 30,
+            block_samples: 1,
+            fine_stages: 10,
+            servo_limits: false,
+            schedule_deg: Vec::new(),
             max_iterations: 50,
             rate_limit_per_s: None,
             position_limit: None,
@@ -1180,13 +1198,24 @@ impl Config {
         let m = &self.controller.mpc;
         ensure!(
             (1..=500).contains(&m.horizon),
-            "controller.mpc.horizon = {}: must be from 1 to 500 samples",
+            "controller.mpc.horizon = {}: must be from 1 to 500 stages",
             m.horizon
+        );
+        ensure!(
+            (1..=100).contains(&m.block_samples),
+            "controller.mpc.block_samples = {}: must be from 1 to 100 samples",
+            m.block_samples
         );
         ensure!(
             m.max_iterations >= 1,
             "controller.mpc.max_iterations = 0: must be >= 1"
         );
+        for &d in &m.schedule_deg {
+            ensure!(
+                d.is_finite() && d > 0.0 && d < 80.0,
+                "controller.mpc.schedule_deg: {d}: every angle must be above 0° and below 80°"
+            );
+        }
         for (name, v) in [
             ("controller.mpc.rate_limit_per_s", m.rate_limit_per_s),
             ("controller.mpc.position_limit", m.position_limit),

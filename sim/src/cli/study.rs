@@ -88,9 +88,13 @@ pub struct RoaArgs {
     /// Balancing law: `lqr`, or `mpc` (constrained: `[controller.mpc]` of the configuration).
     #[arg(long, value_parser = ["lqr", "mpc"], default_value = "lqr")]
     pub law: String,
-    /// Prediction horizon of the MPC, in samples (default: `controller.mpc.horizon`).
+    /// Prediction horizon of the MPC, in stages (default: `controller.mpc.horizon`).
     #[arg(long, value_name = "N")]
     pub horizon: Option<usize>,
+    /// Estimator of every run: `kalman` or `fd` (finite differences); default:
+    /// `controller.estimator`.
+    #[arg(long, value_parser = ["kalman", "fd"])]
+    pub estimator: Option<String>,
     /// Saturation levels ±U_max, in V (comma-separated).
     #[arg(
         long,
@@ -392,6 +396,13 @@ fn roa(args: RoaArgs) -> Result<String, Failure> {
     if let Some(n) = args.horizon {
         base.controller.mpc.horizon = n;
     }
+    if let Some(e) = &args.estimator {
+        base.controller.estimator = if e == "fd" {
+            rig::Estimator::FiniteDifference
+        } else {
+            rig::Estimator::Kalman
+        };
+    }
     let options = RoaOptions {
         plant: plant(&args.plant),
         law: if args.law == "mpc" {
@@ -489,6 +500,9 @@ pub fn roa_table(options: &RoaOptions, rows: &[RoaRow]) -> String {
             kick,
             runs
         );
+        if let Some(times) = r.angle.recovered.as_ref().and_then(|t| t.solve_times) {
+            let _ = writeln!(out, "        largest recovered run: {times}");
+        }
     }
     out
 }
