@@ -11,6 +11,7 @@
 //! and the same telemetry, bit for bit.
 
 pub mod cli;
+pub mod crane;
 pub mod plot;
 pub mod rigs;
 pub mod study;

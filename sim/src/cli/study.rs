@@ -1,5 +1,6 @@
-//! `controller study`: the estimator comparison, the delay-aware against the naive gain, and the
-//! region of attraction, each as a table (or `--json`), from `controller sim` runs.
+//! `controller study`: the estimator comparison, the delay-aware against the naive gain, the
+//! region of attraction (from `controller sim` runs) and the crane moves (on the rig's
+//! physics), each as a table (or `--json`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -31,6 +32,34 @@ pub enum Study {
     /// Region of attraction: the largest initial angle and the largest angular-velocity kick the
     /// balancing controller recovers, for several saturation levels ±U_max.
     Roa(RoaArgs),
+    /// Crane mode (the pendulum hanging as the load): move the cart to a target and leave the
+    /// load still; trapezoid, ZV-shaped trapezoid, hanging LQR and MPC side by side.
+    Crane(CraneArgs),
+}
+
+/// Arguments of `controller study crane`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CraneArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// Target of the move, in m from the start.
+    #[arg(long, value_name = "M", default_value_t = 0.3)]
+    pub target: f64,
+    /// Time of the open-loop moves, the shaper's delay included, in s.
+    #[arg(long, value_name = "S", default_value_t = 2.0)]
+    pub move_time: f64,
+    /// Simulated seconds of every run.
+    #[arg(long, value_name = "S", default_value_t = 6.0)]
+    pub duration: f64,
+    /// Diagonal of Q of the hanging LQR and the MPC: x, ẋ, ψ, ψ̇ (ψ the swing from hanging).
+    #[arg(long, value_name = "W,W,W,W", value_delimiter = ',')]
+    pub q: Option<Vec<f64>>,
+    /// Input weight R of the hanging LQR and the MPC.
+    #[arg(long, value_name = "W")]
+    pub r: Option<f64>,
+    /// Plot position, swing and command of the four moves (`.png` or `.svg`).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
 }
 
 /// Options every study takes.
@@ -163,6 +192,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         Study::Estimators(a) => estimators(a),
         Study::Delay(a) => delay(a),
         Study::Roa(a) => roa(a),
+        Study::Crane(a) => crane(a),
     }
     .map(|text| {
         print!("{text}");
@@ -593,4 +623,97 @@ fn roa_panels(options: &RoaOptions, rows: &[RoaRow]) -> Vec<Panel> {
     panels.push(angle);
     panels.push(position);
     panels
+}
+
+fn crane(args: CraneArgs) -> Result<String, Failure> {
+    check_plot_path(args.plot.as_deref())?;
+    let base = load_config(args.common.config.as_deref())?;
+    let defaults = crate::crane::CraneOptions::default();
+    let q = match args.q.as_deref() {
+        None => defaults.q,
+        Some(&[a, b, c, d]) => [a, b, c, d],
+        Some(other) => {
+            return Err(Failure::usage(anyhow::anyhow!(
+                "--q {other:?}: expected four weights x, ẋ, ψ, ψ̇"
+            )));
+        }
+    };
+    let options = crate::crane::CraneOptions {
+        target_m: args.target,
+        move_s: args.move_time,
+        duration_s: args.duration,
+        q,
+        r: args.r.unwrap_or(defaults.r),
+        ..defaults
+    };
+    let rows = crate::crane::crane(&base, &options).map_err(failure)?;
+    if let Some(path) = &args.plot {
+        let panel = |title: &str, unit: &str, pick: &dyn Fn(&crate::crane::CranePoint) -> f64| {
+            let mut p = Panel::new(title, "t [s]", unit);
+            p.series = rows
+                .iter()
+                .map(|r| Series {
+                    label: r.name.to_string(),
+                    points: r.points.iter().map(|q| (q.t, pick(q))).collect(),
+                    style: Style::Line,
+                })
+                .collect();
+            p
+        };
+        write_plot(
+            path,
+            (1000, 900),
+            &[
+                panel("cart position x", "x [m]", &|q| q.position),
+                panel("load swing ψ from hanging", "[deg]", &|q| {
+                    q.swing.to_degrees()
+                }),
+                panel("command u", "[V]", &|q| q.u),
+            ],
+        )?;
+    }
+    if args.common.json {
+        let json = serde_json::json!({
+            "study": "crane",
+            "target_m": options.target_m,
+            "move_s": options.move_s,
+            "duration_s": options.duration_s,
+            "tolerance_m": options.tolerance_m,
+            "rows": rows,
+        });
+        return Ok(format!("{json:#}\n"));
+    }
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "controller study crane: cart to {} m with the load hanging; open-loop moves take {} s \
+         (shaper included); arrived = within {} mm from then on; residual sway = max |swing| after \
+         the move ends",
+        options.target_m,
+        options.move_s,
+        options.tolerance_m * 1e3
+    );
+    let _ = writeln!(
+        out,
+        "{:<22} {:>14} {:>16} {:>13} {:>12}",
+        "move", "time to 1 mm", "residual sway", "peak |u|", "peak |x|"
+    );
+    for r in &rows {
+        let _ = writeln!(
+            out,
+            "{:<22} {:>14} {:>15.3}° {:>11.3} V {:>10.3} m{}",
+            r.name,
+            opt(r.time_to_target_s, 2, " s"),
+            r.residual_sway_deg,
+            r.peak_command,
+            r.peak_travel_m,
+            r.fallbacks
+                .filter(|&n| n > 0)
+                .map_or(String::new(), |n| format!("  ({n} LQR fallbacks)"))
+        );
+    }
+    if let Some(path) = &args.plot {
+        let _ = writeln!(out, "wrote {}", path.display());
+    }
+    Ok(out)
 }
