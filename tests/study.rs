@@ -288,6 +288,7 @@ fn threshold_trial(threshold: f64) -> impl FnMut(f64) -> Result<Trial, ()> {
             final_max_angle_deg: 0.0,
             max_abs_position: 0.0,
             max_abs_u: 0.0,
+            solve_times: None,
             trajectory: Vec::new(),
         })
     }
@@ -416,6 +417,13 @@ fn bad_arguments_exit_2_naming_the_value() {
         (&["estimators", "--noise=-2"][..], "--noise -2"),
         (&["estimators", "--duration", "8.5"][..], "--duration 8.5"),
         (&["delay", "--ts", "0"][..], "sample_period_s = 0"),
+        (
+            &["roa", "--law", "mpc", "--block", "0"][..],
+            "block_samples = 0",
+        ),
+        (&["crane", "--target", "0.6"][..], "--target 0.6"),
+        (&["crane", "--q", "1,2"][..], "--q [1.0, 2.0]"),
+        (&["crane", "--move-time", "0.4"][..], "--move-time 0.4"),
     ] {
         let out = controller(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -120,6 +120,20 @@ pub struct RoaArgs {
     /// Prediction horizon of the MPC, in stages (default: `controller.mpc.horizon`).
     #[arg(long, value_name = "N")]
     pub horizon: Option<usize>,
+    /// MPC move blocking: samples per stage after the first `fine_stages` (default:
+    /// `controller.mpc.block_samples`).
+    #[arg(long, value_name = "SAMPLES")]
+    pub block: Option<usize>,
+    /// MPC travel (arm-angle) limit, in m (rad) (default: `controller.mpc.position_limit`).
+    #[arg(long, value_name = "M")]
+    pub position_limit: Option<f64>,
+    /// MPC keeps the cart's servo in its linear range (`controller.mpc.servo_limits`).
+    #[arg(long)]
+    pub servo_limits: bool,
+    /// MPC linearisations about these pendulum angles besides upright, in degrees
+    /// (`controller.mpc.schedule_deg`).
+    #[arg(long, value_name = "DEG,DEG,…", value_delimiter = ',')]
+    pub schedule: Option<Vec<f64>>,
     /// Estimator of every run: `kalman` or `fd` (finite differences); default:
     /// `controller.estimator`.
     #[arg(long, value_parser = ["kalman", "fd"])]
@@ -423,8 +437,19 @@ fn delay_panels(rows: &[DelayRow]) -> Vec<Panel> {
 fn roa(args: RoaArgs) -> Result<String, Failure> {
     check_plot_path(args.plot.as_deref())?;
     let mut base = load_config(args.common.config.as_deref())?;
+    let mpc = &mut base.controller.mpc;
     if let Some(n) = args.horizon {
-        base.controller.mpc.horizon = n;
+        mpc.horizon = n;
+    }
+    if let Some(b) = args.block {
+        mpc.block_samples = b;
+    }
+    if let Some(l) = args.position_limit {
+        mpc.position_limit = Some(l);
+    }
+    mpc.servo_limits |= args.servo_limits;
+    if let Some(angles) = &args.schedule {
+        mpc.schedule_deg = angles.clone();
     }
     if let Some(e) = &args.estimator {
         base.controller.estimator = if e == "fd" {
