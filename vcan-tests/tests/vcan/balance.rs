@@ -33,6 +33,12 @@ vcan_test!(
     }
 );
 
+// The constrained predictive law (`controller.law = "mpc"`, `[controller.mpc]` as configured)
+// balances the same step; the controller's lines about the law are printed for the record.
+vcan_test!(mpc_balances_30_s_upright_then_follows_a_0_1_m_step, |dir| {
+    balance_and_step(dir, "[controller]\nlaw = \"mpc\"\n");
+});
+
 /// 30 s upright, then the step, judged from the plant link's ground truth; `extra` is laid
 /// over the rig's configuration.
 fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
@@ -109,6 +115,18 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
         (final_m - start_m) * 1e3
     );
 
+    if recording.config.controller.law == ::rig::Law::Mpc {
+        let output = recording
+            .outputs
+            .get(rig::CONTROLLER)
+            .map_or("", String::as_str);
+        for line in output
+            .lines()
+            .filter(|l| l.contains("mpc") || l.contains("solve"))
+        {
+            eprintln!("[balance] controller: {line}");
+        }
+    }
     for name in ALL {
         assert_exit(&recording, name, 0);
     }
