@@ -3,8 +3,15 @@
 //! identifies it with the model's own configuration, and `controller run` with what it wrote
 //! balances the same emulators and follows document 000's 0.1 m step.
 //!
-//! Nothing here is judged on timing: the VM wakes programs late by milliseconds, which the
-//! fits see as noise on the record, and the run is judged on where the cart ends.
+//! Nothing here is judged on timing: the VM wakes programs late by milliseconds, and the run
+//! is judged on where the cart ends. The fits take the record at the instants it was sampled
+//! (each cycle's SYNC), so late and skipped cycles do not bend the time axis. What they cannot
+//! see is the encoder emulator's sample itself: it extrapolates the latest drive state it has
+//! to the SYNC's instant with that state's velocity, and when the drive emulator has stalled,
+//! that state is old and the position lags the servo's accelerations, which reads as a longer
+//! T. On a guest whose SYNCs came 26–31 ms apart at p99 this gave T 40–54 ms (K, the offset
+//! and l stayed within 3 %); on one that kept up, 25.4 ms. An encoder that waited for the drive
+//! state covering its sampling instant would remove it.
 
 use std::time::Duration;
 
@@ -128,10 +135,9 @@ vcan_test!(
             eprintln!("[identify] {what}: identified {got:.5}, truth {want:.5}");
         }
         let relative = |got: f64, want: f64| ((got - want) / want).abs();
-        // T is 2.5 samples long, and the fit takes the samples on the nominal SYNC grid: inside
-        // the software-emulated VM, whose SYNC intervals stray by 0.5 ms typically and 3 ms at
-        // p99, three runs gave 25.6, 26.8 and 29.6 ms. There T is only checked for gross
-        // errors (25 %); elsewhere it gets the 5 % the other values get everywhere.
+        // Inside the software-emulated VM the encoder emulator's samples lag when the drive
+        // emulator stalls (the module's note): there T is only checked for gross errors
+        // (25 %); elsewhere it gets the 5 % the other values get everywhere.
         let t_tolerance = if std::env::var_os(vcan_tests::env::IN_VM_VAR).is_some() {
             0.25
         } else {
