@@ -116,9 +116,9 @@ fn within(value: f64, truth: f64, relative: f64) -> bool {
     ((value - truth) / truth).abs() <= relative
 }
 
-#[test]
-fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
-    let truth = Truth {
+/// Document 000's cart unlike its model in every value identify measures, sampled on time.
+fn unlike_the_model() -> Truth {
+    Truth {
         time_constant_s: 0.025,
         gain: 0.8,
         bias_m_s: 0.02,
@@ -130,8 +130,12 @@ fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
         delay_samples: 1,
         sync_lateness_s: 0.0,
         skip_every: 0,
-    };
-    let id = identify(&truth);
+    }
+}
+
+#[test]
+fn a_cart_unlike_its_model_is_identified_within_the_tolerances() {
+    let id = identify(&unlike_the_model());
     let s = &id.servo;
     assert_eq!(id.position_sign, -1.0, "{id:?}");
     assert_eq!(id.angle_sign, 1.0, "{id:?}");
@@ -152,20 +156,11 @@ fn a_cart_sampled_by_late_syncs_is_identified_on_the_instants_it_was_sampled_at(
     // host's. On the nominal grid k·Ts the same record gives T 34.1 ms (+37 %), K 0.882 and
     // l 0.259 m (−14 %) (without the skips: T 23.7 ms, −5 %); on the instants it was sampled
     // at, T 24.95 ms, K 0.8001 and l within 1 %.
-    let truth = Truth {
-        time_constant_s: 0.025,
-        gain: 0.8,
-        bias_m_s: 0.02,
-        length_m: 0.30,
-        friction_per_s: 0.05,
-        position_sign: -1.0,
-        angle_sign: 1.0,
-        noise_counts: 2.0,
-        delay_samples: 1,
+    let id = identify(&Truth {
         sync_lateness_s: 0.002,
         skip_every: 14,
-    };
-    let id = identify(&truth);
+        ..unlike_the_model()
+    });
     let s = &id.servo;
     assert!(within(s.time_constant_s.value, 0.025, 0.03), "{s:?}");
     assert!(within(s.gain.value, 0.8, 0.03), "{s:?}");
