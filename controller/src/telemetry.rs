@@ -99,29 +99,66 @@ pub struct MpcCounts {
 impl MpcCounts {
     /// The counts of `rows` (None: the law was not predictive).
     pub fn of(rows: &[Row]) -> Option<MpcCounts> {
-        rows.first()?.mpc?;
-        let mut counts = MpcCounts::default();
-        let mut iterations = Vec::new();
-        for mark in rows.iter().filter_map(|r| r.mpc) {
-            match mark {
-                MpcMark::Idle => continue,
-                MpcMark::Solved { .. } => counts.solved += 1,
-                MpcMark::Capped { .. } => counts.capped += 1,
-                MpcMark::Failed { .. } => counts.failed += 1,
-            }
-            counts.cycles += 1;
-            iterations.push(mark.iterations());
+        let mut tally = MpcTally::default();
+        for row in rows {
+            tally.add(row.mpc);
         }
-        iterations.sort_unstable();
+        tally.counts()
+    }
+}
+
+/// [`MpcCounts`] gathered a row at a time, as the loop records them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MpcTally {
+    counts: Option<MpcCounts>,
+    /// How many cycles took each number of iterations.
+    iterations: Vec<u64>,
+}
+
+impl MpcTally {
+    /// Count one row's mark (`None`: the law was not predictive).
+    pub fn add(&mut self, mark: Option<MpcMark>) {
+        let Some(mark) = mark else {
+            return;
+        };
+        let counts = self.counts.get_or_insert_with(MpcCounts::default);
+        match mark {
+            MpcMark::Idle => return,
+            MpcMark::Solved { .. } => counts.solved += 1,
+            MpcMark::Capped { .. } => counts.capped += 1,
+            MpcMark::Failed { .. } => counts.failed += 1,
+        }
+        counts.cycles += 1;
+        let i = mark.iterations() as usize;
+        if self.iterations.len() <= i {
+            self.iterations.resize(i + 1, 0);
+        }
+        self.iterations[i] += 1;
+    }
+
+    /// The counts so far, with the iterations' median, 99th percentile and largest (None:
+    /// no row of a predictive law).
+    pub fn counts(&self) -> Option<MpcCounts> {
+        let mut counts = self.counts.clone()?;
+        let total: u64 = self.iterations.iter().sum();
+        // The sorted list's element at round((n − 1)·q).
         let at = |q: f64| {
-            iterations
-                .get(((iterations.len() as f64 - 1.0) * q).round() as usize)
-                .copied()
-                .unwrap_or(0)
+            if total == 0 {
+                return 0;
+            }
+            let index = ((total as f64 - 1.0) * q).round() as u64;
+            let mut seen = 0;
+            for (i, &n) in self.iterations.iter().enumerate() {
+                seen += n;
+                if seen > index {
+                    return i as u32;
+                }
+            }
+            0
         };
         counts.iterations_p50 = at(0.5);
         counts.iterations_p99 = at(0.99);
-        counts.iterations_max = iterations.last().copied().unwrap_or(0);
+        counts.iterations_max = self.iterations.iter().rposition(|&n| n > 0).unwrap_or(0) as u32;
         Some(counts)
     }
 }
@@ -233,6 +270,31 @@ pub fn write_csv<W: Write>(mut out: W, state_names: &[String], rows: &[Row]) -> 
 
 #[cfg(test)]
 mod test {
+
+    #[test]
+    fn the_tally_counts_each_outcome_and_takes_the_sorted_iterations_quantiles() {
+        let mut tally = MpcTally::default();
+        assert_eq!(tally.counts(), None);
+        tally.add(None);
+        assert_eq!(tally.counts(), None);
+        // Iterations 1..=100 in a scrambled order, every tenth capped, every 25th failed.
+        for k in 0..100u32 {
+            let iterations = (k * 37) % 100 + 1;
+            tally.add(Some(match k {
+                _ if k % 25 == 0 => MpcMark::Failed { iterations },
+                _ if k % 10 == 0 => MpcMark::Capped { iterations },
+                _ => MpcMark::Solved { iterations },
+            }));
+        }
+        tally.add(Some(MpcMark::Idle));
+        let c = tally.counts().unwrap();
+        assert_eq!((c.cycles, c.solved, c.capped, c.failed), (100, 88, 8, 4));
+        // The sorted list 1..=100 at round(99·q): the 51st and the 99th, and the largest.
+        assert_eq!(
+            (c.iterations_p50, c.iterations_p99, c.iterations_max),
+            (51, 99, 100)
+        );
+    }
     use super::*;
 
     fn row(t: f64) -> Row {

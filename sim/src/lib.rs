@@ -77,6 +77,8 @@ pub struct SimOutcome {
     pub boot_time: Option<Duration>,
     /// Telemetry, one row per cycle.
     pub rows: Vec<Row>,
+    /// How the predictive law solved, as the controller counted it (None: not predictive).
+    pub mpc: Option<controller::telemetry::MpcCounts>,
     /// Every frame of the control bus, with its end-of-frame time.
     pub control_frames: Vec<TapRecord>,
     /// The true plant state at every published physics step, with its time.
@@ -287,6 +289,7 @@ pub async fn run_async(
         stop: report.stop,
         cycles: report.cycles,
         late_cycles: report.late_cycles,
+        mpc: report.mpc.clone(),
         rx: report.rx,
         boot_time: report.boot_time,
         rows,

@@ -614,6 +614,8 @@ fn mpc_balances_the_step_with_a_failure_every_third_cycle_on_the_lqr_fallback() 
     let out = run(&c, SimOptions::default());
     assert_eq!(out.stop, StopCause::Requested, "{}", out.stop);
     let counts = controller::telemetry::MpcCounts::of(&out.rows).expect("an MPC run");
+    // The controller's own count (its report, as `controller run` prints it) is the rows'.
+    assert_eq!(out.mpc.as_ref(), Some(&counts));
     assert!(counts.cycles >= 990, "{counts:?}");
     assert_eq!(counts.failed, counts.cycles / 3, "{counts:?}");
     assert_eq!(counts.solved + counts.failed, counts.cycles, "{counts:?}");

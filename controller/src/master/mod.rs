@@ -87,6 +87,8 @@ pub struct Report {
     pub boot_time: Option<Duration>,
     /// The identification experiment's record (empty when the run balanced).
     pub experiment: Vec<crate::identify::experiment::Row>,
+    /// How the predictive law solved (None: the law was not predictive).
+    pub mpc: Option<crate::telemetry::MpcCounts>,
 }
 
 /// Something the master asks its shell to do, in order.

@@ -138,6 +138,8 @@ pub(super) struct Run {
     sync_sent_at: Duration,
     cycles: u64,
     late_cycles: u64,
+    /// The predictive law's marks over the run.
+    mpc: crate::telemetry::MpcTally,
     /// This cycle's compute deadline while the loop waits for the encoders.
     compute_deadline: Option<Duration>,
     enable_deadline: Duration,
@@ -166,6 +168,7 @@ impl Run {
             sync_sent_at: t,
             cycles: 0,
             late_cycles: 0,
+            mpc: crate::telemetry::MpcTally::default(),
             compute_deadline: None,
             enable_deadline: t + Duration::from_millis(s.enable_timeout_ms.into()),
             boot_time: None,
@@ -209,6 +212,7 @@ impl Run {
             rx: shared.rx,
             boot_time: self.boot_time,
             experiment: self.s.control.experiment_rows().to_vec(),
+            mpc: self.mpc.counts(),
         }
     }
 
@@ -506,6 +510,7 @@ impl Run {
         let stopping = self.stop.is_stopping();
         let c = self.s.control.compute(stopping, latency, self.sync_counter);
         let time_s = c.row.time_s;
+        self.mpc.add(c.row.mpc);
         out.push(super::Action::Record(c.row));
         match c.switched {
             Some(Phase::Balancing) => {

@@ -279,7 +279,7 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         "gain_integral": outcome.plan.gains.integral,
         "summary": outcome.summary,
     });
-    let mpc = controller::telemetry::MpcCounts::of(&outcome.rows);
+    let mpc = outcome.mpc.clone();
     let mut summary_json = summary_json;
     if let Some(m) = &mpc {
         summary_json["mpc"] = serde_json::json!(m);
