@@ -126,13 +126,16 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
             need: SERVO_MIN_SAMPLES,
         });
     }
-    for column in [record.reaction, record.times_s].into_iter().flatten() {
-        if column.len() < n {
+    if let Some(angle) = record.reaction {
+        if angle.len() < n {
             return Err(FitError::TooShort {
-                got: column.len(),
+                got: angle.len(),
                 need: n,
             });
         }
+    }
+    if let Some(times) = record.times_s {
+        check_times(times, n)?;
     }
     let record = ServoRecord {
         sample_period_s: record.sample_period_s,
@@ -144,17 +147,8 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
     };
     check_finite(record.command)?;
     check_finite(record.position)?;
-    for column in [record.reaction, record.times_s].into_iter().flatten() {
-        check_finite(column)?;
-    }
-    if let Some(times) = record.times_s {
-        if let Some(j) = (1..n).find(|&j| times[j] <= times[j - 1]) {
-            return Err(FitError::TimeNotIncreasing {
-                sample: j,
-                at_s: times[j],
-                previous_s: times[j - 1],
-            });
-        }
+    if let Some(angle) = record.reaction {
+        check_finite(angle)?;
     }
     let (lo, hi) = min_max(record.command);
     if hi - lo <= 0.0 {
@@ -413,20 +407,7 @@ pub fn fit_swing(record: &SwingRecord) -> Result<SwingFit, FitError> {
     check_finite(record.angle)?;
     let ts = record.sample_period_s;
     if let Some(times) = record.times_s {
-        if times.len() < n {
-            return Err(FitError::TooShort {
-                got: times.len(),
-                need: n,
-            });
-        }
-        check_finite(&times[..n])?;
-        if let Some(j) = (1..n).find(|&j| times[j] <= times[j - 1]) {
-            return Err(FitError::TimeNotIncreasing {
-                sample: j,
-                at_s: times[j],
-                previous_s: times[j - 1],
-            });
-        }
+        check_times(times, n)?;
     }
     let time = record.time();
     let mean = record.angle.iter().sum::<f64>() / n as f64;
@@ -685,6 +666,25 @@ fn standard_deviations(
     let info = jac.transpose() * &jac;
     let cov = info.try_inverse().ok_or(FitError::Degenerate)?;
     Ok((0..p).map(|k| (cov[(k, k)].max(0.0) * s2).sqrt()).collect())
+}
+
+/// Refuse sampling instants fewer than `n`, not finite, or not increasing.
+fn check_times(times: &[f64], n: usize) -> Result<(), FitError> {
+    if times.len() < n {
+        return Err(FitError::TooShort {
+            got: times.len(),
+            need: n,
+        });
+    }
+    check_finite(&times[..n])?;
+    match (1..n).find(|&j| times[j] <= times[j - 1]) {
+        Some(j) => Err(FitError::TimeNotIncreasing {
+            sample: j,
+            at_s: times[j],
+            previous_s: times[j - 1],
+        }),
+        None => Ok(()),
+    }
 }
 
 fn check_finite(values: &[f64]) -> Result<(), FitError> {
