@@ -793,6 +793,8 @@ impl DriveNode {
             velocity,
             command: self.input as f32,
             flags: bits,
+            // The shell knows the clock: it stamps the state when it sends it.
+            stamp_ns: 0,
         }
     }
 

@@ -153,7 +153,7 @@ impl Emulator {
         out.control.extend(pendulum.frames);
     }
 
-    /// Process a plant-link frame received at `now`.
+    /// Process a plant-link frame whose state was true at `now`.
     pub fn handle_plant_link<F: Frame>(&mut self, now: Duration, frame: &F) {
         match PlantState::from_frame(frame) {
             Ok(state) => self.on_plant_state(now, &state),
@@ -161,7 +161,7 @@ impl Emulator {
         }
     }
 
-    /// Take a plant state received at `now`.
+    /// Take a plant state true at `now`.
     pub fn on_plant_state(&mut self, now: Duration, state: &PlantState) {
         self.counters.plant_states += 1;
         self.cart

@@ -35,11 +35,12 @@ const TPDO1_TRANSMISSION_TYPE: ObjectAddr =
     TPDO1_COMMUNICATION.sub(pdo_communication::TRANSMISSION_TYPE);
 const TPDO1_EVENT_TIMER: ObjectAddr = TPDO1_COMMUNICATION.sub(pdo_communication::EVENT_TIMER);
 
-/// The latest true state of the encoder's coordinate, with its local receive time.
+/// The latest true state of the encoder's coordinate, with the instant it was true.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CoordinateTruth {
-    /// When the plant-link frame was received (the node's time base).
-    pub received: Duration,
+    /// When the state was true (the node's time base): the plant-link frame's stamp, or its
+    /// receive time when it carries none.
+    pub at: Duration,
     /// The coordinate, in m or rad.
     pub position: f64,
     /// Its rate, in m/s or rad/s.
@@ -50,10 +51,10 @@ impl CoordinateTruth {
     /// The coordinate extrapolated to `t` with the velocity, at most [`MAX_EXTRAPOLATION`]
     /// forward (or back).
     pub fn at(&self, t: Duration) -> f64 {
-        let dt = if t >= self.received {
-            (t - self.received).min(MAX_EXTRAPOLATION).as_secs_f64()
+        let dt = if t >= self.at {
+            (t - self.at).min(MAX_EXTRAPOLATION).as_secs_f64()
         } else {
-            -(self.received - t).min(MAX_EXTRAPOLATION).as_secs_f64()
+            -(self.at - t).min(MAX_EXTRAPOLATION).as_secs_f64()
         };
         self.position + self.velocity * dt
     }
@@ -231,14 +232,14 @@ impl EncoderNode {
         self.slave.boot(now).frames
     }
 
-    /// Take a new true state of this encoder's coordinate, received at `received`.
-    pub fn on_truth(&mut self, received: Duration, position: f64, velocity: f64) {
+    /// Take a new true state of this encoder's coordinate, true at `at`.
+    pub fn on_truth(&mut self, at: Duration, position: f64, velocity: f64) {
         if !(position.is_finite() && velocity.is_finite()) {
             return;
         }
         self.counter.power_on(position);
         self.truth = Some(CoordinateTruth {
-            received,
+            at,
             position,
             velocity,
         });

@@ -64,6 +64,7 @@ fn state(x: f64, v: f64, phi: f64, omega: f64) -> PlantState {
         velocity: [v, omega],
         command: 0.0,
         flags: 0,
+        stamp_ns: 0,
     }
 }
 

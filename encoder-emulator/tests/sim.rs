@@ -180,3 +180,93 @@ async fn sdo_preset_and_silent_fault_over_the_bus() {
     assert_eq!(summary.report.counters.malformed, 1);
     assert_eq!(summary.report.nodes[0].tpdos_suppressed, 5);
 }
+
+/// Publish the state of a cart at `x_m`, standing still by its velocity (so that only the
+/// state's own instant places it), true at `at` on the plant link's clock.
+async fn publish_at(rig: &mut Rig, at: bus::Timestamp, x_m: f64) {
+    let state = PlantState {
+        position: [x_m, 0.0],
+        stamp_ns: at.as_nanos(),
+        ..PlantState::default()
+    };
+    publish(rig, state).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_drive_running_behind_is_waited_for_and_its_states_count_at_their_stamps() {
+    let mut rig = start(Config::default());
+    rig.expect(Duration::from_millis(5), |f| id_of(f) == 0x703)
+        .await;
+    let origin = Instant::now();
+    let origin_stamp = rig.plant_link.now();
+    let stamp = |at: Instant| origin_stamp + (at - origin);
+    publish_at(&mut rig, origin_stamp, 0.0).await;
+    rig.master
+        .send(&classic(0x000, &[0x01, 0x00]))
+        .await
+        .unwrap();
+    // A cart at 1 m/s: 1 mm (100 counts) per millisecond. Each cycle: the states of every
+    // millisecond up to the SYNC at 10·k ms, of which those of the last `held` ms go out
+    // only `after` ms past the SYNC, each with the instant it was true (a drive that stalled,
+    // then replays its steps), or never.
+    let cycles: [(u32, u32, Option<u32>); 5] = [
+        (1, 0, None),
+        (2, 3, Some(3)),
+        (3, 4, None),
+        (4, 0, None),
+        (10, 0, None),
+    ];
+    let mut readings = Vec::new();
+    for (k, held, after) in cycles {
+        let sync_ms = 10 * k;
+        let mut late = Vec::new();
+        for ms in sync_ms
+            .saturating_sub(9)
+            .max(readings.len() as u32 * 10 + 1)..=sync_ms
+        {
+            if k == 10 && ms > 40 {
+                break; // the drive vanished after 40 ms
+            }
+            let at = origin + Duration::from_millis(u64::from(ms));
+            sleep_until(at).await;
+            let x_m = f64::from(ms) * 1e-3;
+            if ms + held > sync_ms {
+                late.push((stamp(at), x_m));
+            } else {
+                publish_at(&mut rig, stamp(at), x_m).await;
+            }
+        }
+        sleep_until(origin + Duration::from_millis(u64::from(sync_ms))).await;
+        let sync_at = rig.master.now();
+        rig.master.send(&classic(0x080, &[k as u8])).await.unwrap();
+        if let Some(after) = after {
+            sleep(Duration::from_millis(u64::from(after))).await;
+            for (at, x_m) in late {
+                publish_at(&mut rig, at, x_m).await;
+            }
+        }
+        let cart = rig
+            .expect(Duration::from_millis(30), |f| id_of(f) == 0x182)
+            .await;
+        let waited = cart.timestamp.saturating_since(sync_at);
+        readings.push((k, i32_of(&cart.frame), waited.as_millis()));
+        rig.expect(Duration::from_millis(30), |f| id_of(f) == 0x183)
+            .await;
+    }
+    assert_eq!(
+        readings,
+        [
+            // On time: the state of the SYNC's instant, at once.
+            (1, 1000, 0),
+            // Its last three states 3 ms late: waited for them, the state of 20 ms.
+            (2, 2000, 3),
+            // Its last four states never came: given up after 10 ms, the state of 26 ms.
+            (3, 2600, 10),
+            (4, 4000, 0),
+            // The drive gone for 60 ms: not waited for, the last state held.
+            (10, 4000, 0),
+        ]
+    );
+    let summary = rig.stop().await;
+    assert_eq!(summary.link_waits_given_up, 1);
+}

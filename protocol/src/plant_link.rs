@@ -2,7 +2,7 @@
 //! simulated plant, published by the drive emulator after every physics step (or every N-th,
 //! `drive.plant_state_every`).
 //!
-//! Wire format, one CAN FD frame of 48 bytes on [`PLANT_STATE_ID`] (rig block 0), little-endian.
+//! Wire format, one CAN FD frame of 64 bytes on [`PLANT_STATE_ID`] (rig block 0), little-endian.
 //! When one plant link carries several rigs (emulator processes that serve several rigs'
 //! nodes), rig block `k` publishes on [`plant_state_id`]`(k)` = 0x010 + `k`, so the IDs
 //! 0x010..=0x02E carry blocks 0..=30 and a consumer tells the rigs apart by the ID alone:
@@ -18,6 +18,13 @@
 //! | 44 | `flags` | [`flags`] bits |
 //! | 45 | format version, [`VERSION`] | |
 //! | 46..48 | reserved, 0 | |
+//! | 48..56 | `stamp_ns`, u64 | ns: the instant the state was true on the publisher's clock |
+//! | 56..64 | reserved, 0 | |
+//!
+//! `time_s` counts from the publisher's own start; `stamp_ns` places the state on the clock
+//! the nodes share (the kernel's realtime clock on SocketCAN, ns since the UNIX epoch; the
+//! virtual time on the simulated bus), so that a consumer in another process knows when the
+//! state was true however late its frame arrived. 0 means the publisher did not say.
 
 use embedded_can::Frame;
 
@@ -54,11 +61,11 @@ pub const fn rig_block_of(cob: CobId) -> Option<u8> {
     }
 }
 
-/// The payload length: 48 bytes, a valid CAN FD length.
-pub const LEN: usize = 48;
+/// The payload length: 64 bytes, a valid CAN FD length.
+pub const LEN: usize = 64;
 
 /// The format version this crate writes and reads.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 
 mod field {
     use core::ops::Range;
@@ -71,6 +78,8 @@ mod field {
     pub const FLAGS: usize = 44;
     pub const VERSION: usize = 45;
     pub const RESERVED: Range<usize> = 46..48;
+    pub const STAMP: Range<usize> = 48..56;
+    pub const RESERVED_TAIL: Range<usize> = 56..64;
 }
 
 /// Bits of [`PlantState::flags`].
@@ -162,10 +171,21 @@ impl<T: AsRef<[u8]>> Packet<T> {
         self.buffer.as_ref()[field::VERSION]
     }
 
-    /// Return the reserved bytes.
-    pub fn reserved(&self) -> [u8; 2] {
-        let b = &self.buffer.as_ref()[field::RESERVED];
-        [b[0], b[1]]
+    /// Return the instant the state was true (ns on the publisher's clock; 0: not said).
+    pub fn stamp_ns(&self) -> u64 {
+        let mut raw = [0; 8];
+        raw.copy_from_slice(&self.buffer.as_ref()[field::STAMP]);
+        u64::from_le_bytes(raw)
+    }
+
+    /// Return the first non-zero reserved byte, if any.
+    pub fn reserved_nonzero(&self) -> Option<u8> {
+        let b = self.buffer.as_ref();
+        b[field::RESERVED]
+            .iter()
+            .chain(&b[field::RESERVED_TAIL])
+            .copied()
+            .find(|&x| x != 0)
     }
 }
 
@@ -199,11 +219,17 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
         self.buffer.as_mut()[field::FLAGS] = flags;
     }
 
+    /// Set the instant the state was true.
+    pub fn set_stamp_ns(&mut self, stamp_ns: u64) {
+        self.buffer.as_mut()[field::STAMP].copy_from_slice(&stamp_ns.to_le_bytes());
+    }
+
     /// Set the version byte and clear the reserved bytes.
     pub fn set_version(&mut self, version: u8) {
         let b = self.buffer.as_mut();
         b[field::VERSION] = version;
         b[field::RESERVED].fill(0);
+        b[field::RESERVED_TAIL].fill(0);
     }
 }
 
@@ -220,6 +246,9 @@ pub struct PlantState {
     pub command: f32,
     /// [`flags`] bits.
     pub flags: u8,
+    /// The instant the state was true on the clock the nodes share, in ns (see the module
+    /// note); 0 when not known.
+    pub stamp_ns: u64,
 }
 
 impl PlantState {
@@ -232,7 +261,7 @@ impl PlantState {
         if packet.version() != VERSION {
             return Err(Error::UnknownVersion(packet.version()));
         }
-        if let Some(&bad) = packet.reserved().iter().find(|&&b| b != 0) {
+        if let Some(bad) = packet.reserved_nonzero() {
             return Err(Error::ReservedBits(bad));
         }
         let state = PlantState {
@@ -241,6 +270,7 @@ impl PlantState {
             velocity: packet.velocity(),
             command: packet.command(),
             flags: packet.flags(),
+            stamp_ns: packet.stamp_ns(),
         };
         let finite = state.time_s.is_finite()
             && state.position.iter().all(|x| x.is_finite())
@@ -266,6 +296,7 @@ impl PlantState {
         packet.set_command(self.command);
         packet.set_flags(self.flags);
         packet.set_version(VERSION);
+        packet.set_stamp_ns(self.stamp_ns);
     }
 
     /// Return the payload.
@@ -295,7 +326,7 @@ impl PlantState {
         PlantState::from_bytes(data)
     }
 
-    /// Build the CAN FD frame, or `None` if `F` cannot carry 48 bytes (a classic-only frame).
+    /// Build the CAN FD frame, or `None` if `F` cannot carry 64 bytes (a classic-only frame).
     pub fn to_frame<F: Frame>(&self) -> Option<F> {
         frame::fd(PLANT_STATE_ID, &self.to_bytes())
     }
@@ -308,15 +339,17 @@ mod test {
     use proptest::prelude::*;
 
     /// t = 1.5 s, x = 0.25 m, φ = −0.125 rad, ẋ = 2 m/s, φ̇ = −0.5 rad/s, u = 1.5 V,
-    /// flags = rotary | saturated.
-    static STATE: [u8; 48] = [
+    /// flags = rotary | saturated, stamped 1.5 s + 1 ns after the clock's epoch.
+    static STATE: [u8; 64] = [
         0, 0, 0, 0, 0, 0, 0xF8, 0x3F, // 1.5
         0, 0, 0, 0, 0, 0, 0xD0, 0x3F, // 0.25
         0, 0, 0, 0, 0, 0, 0xC0, 0xBF, // -0.125
         0, 0, 0, 0, 0, 0, 0x00, 0x40, // 2.0
         0, 0, 0, 0, 0, 0, 0xE0, 0xBF, // -0.5
         0, 0, 0xC0, 0x3F, // 1.5f32
-        0x0C, 0x01, 0, 0,
+        0x0C, 0x02, 0, 0, //
+        0x01, 0x2F, 0x68, 0x59, 0, 0, 0, 0, // 1_500_000_001 ns
+        0, 0, 0, 0, 0, 0, 0, 0,
     ];
 
     fn repr() -> PlantState {
@@ -326,6 +359,7 @@ mod test {
             velocity: [2.0, -0.5],
             command: 1.5,
             flags: flags::ROTARY | flags::SATURATED,
+            stamp_ns: 1_500_000_001,
         }
     }
 
@@ -338,11 +372,12 @@ mod test {
         assert_eq!(p.command(), 1.5);
         assert_eq!(p.flags(), 0x0C);
         assert_eq!(p.version(), VERSION);
+        assert_eq!(p.stamp_ns(), 1_500_000_001);
     }
 
     #[test]
     fn test_construct() {
-        let mut buf = [0xFF; 48];
+        let mut buf = [0xFF; 64];
         let mut p = Packet::new_unchecked(&mut buf[..]);
         p.set_time_s(1.5);
         p.set_position([0.25, -0.125]);
@@ -350,6 +385,7 @@ mod test {
         p.set_command(1.5);
         p.set_flags(0x0C);
         p.set_version(VERSION);
+        p.set_stamp_ns(1_500_000_001);
         assert_eq!(buf, STATE);
     }
 
@@ -385,16 +421,21 @@ mod test {
         assert_eq!(
             PlantState::from_bytes(&STATE[..8]),
             Err(Error::WrongLength {
-                expected: 48,
+                expected: 64,
                 actual: 8
             })
         );
         let mut bad = STATE;
-        bad[45] = 2;
-        assert_eq!(PlantState::from_bytes(&bad), Err(Error::UnknownVersion(2)));
-        let mut bad = STATE;
-        bad[47] = 1;
-        assert_eq!(PlantState::from_bytes(&bad), Err(Error::ReservedBits(1)));
+        bad[45] = 1;
+        assert_eq!(PlantState::from_bytes(&bad), Err(Error::UnknownVersion(1)));
+        for (at, value) in [(47, 1), (56, 7), (63, 9)] {
+            let mut bad = STATE;
+            bad[at] = value;
+            assert_eq!(
+                PlantState::from_bytes(&bad),
+                Err(Error::ReservedBits(value))
+            );
+        }
         let mut nan = repr();
         nan.velocity[1] = f64::NAN;
         assert_eq!(
@@ -412,8 +453,9 @@ mod test {
     proptest! {
         #[test]
         fn round_trip(t in -1e9f64..1e9, p0 in any::<f64>(), p1 in -10f64..10.0,
-                      v0 in -1e3f64..1e3, v1 in -1e3f64..1e3, u in -100f32..100.0, f in any::<u8>()) {
-            let state = PlantState { time_s: t, position: [p0, p1], velocity: [v0, v1], command: u, flags: f };
+                      v0 in -1e3f64..1e3, v1 in -1e3f64..1e3, u in -100f32..100.0, f in any::<u8>(),
+                      stamp_ns in any::<u64>()) {
+            let state = PlantState { time_s: t, position: [p0, p1], velocity: [v0, v1], command: u, flags: f, stamp_ns };
             match PlantState::from_bytes(&state.to_bytes()) {
                 Ok(back) => prop_assert_eq!(back, state),
                 Err(e) => {

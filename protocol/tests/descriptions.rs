@@ -282,6 +282,7 @@ fn plant_link_dbc_decodes_the_plant_state() {
         velocity: [0.5, -2.75],
         command: -3.5,
         flags: plant_link::flags::ROTARY,
+        stamp_ns: 1_765_000_123_456,
     };
     let data = state.to_bytes();
     let id = plant_link::PLANT_STATE_ID.raw();
@@ -297,6 +298,7 @@ fn plant_link_dbc_decodes_the_plant_state() {
         decode(&dbc, id, "Version", &data),
         f64::from(plant_link::VERSION)
     );
+    assert_eq!(decode(&dbc, id, "Stamp", &data), 1_765_000_123_456.0);
 }
 
 // --- EDS ---------------------------------------------------------------------------------------

@@ -190,7 +190,9 @@ pub fn position_value(record: &Record) -> Option<i32> {
     (record.data.len() == 4).then(|| i32_at(&record.data, 0))
 }
 
-/// Ground truth from the plant link, at the kernel receive time of its frame.
+/// Ground truth from the plant link, at the instant it was true: the frame's stamp (the
+/// drive's clock is the kernel's realtime clock, as candump's), or its receive time when it
+/// carries none.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthSample {
     pub time: Duration,
@@ -233,10 +235,14 @@ pub fn rig_truth(log: &Log, block: u8) -> Vec<TruthSample> {
     log.records
         .iter()
         .filter(|r| r.is(id))
-        .map(|r| TruthSample {
-            time: r.time,
-            state: PlantState::from_bytes(&r.data)
-                .unwrap_or_else(|e| panic!("bad plant state frame {r}: {e:?}")),
+        .map(|r| {
+            let state = PlantState::from_bytes(&r.data)
+                .unwrap_or_else(|e| panic!("bad plant state frame {r}: {e:?}"));
+            let time = match state.stamp_ns {
+                0 => r.time,
+                ns => Duration::from_nanos(ns).min(r.time),
+            };
+            TruthSample { time, state }
         })
         .collect()
 }
@@ -305,6 +311,7 @@ mod test {
             velocity: [0.01, 0.0],
             command: 0.5,
             flags: 0,
+            stamp_ns: 0,
         };
         let hex: String = state
             .to_bytes()

@@ -83,7 +83,8 @@ pub trait Node {
     /// Process a control-bus frame received at `now`.
     fn handle(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput);
 
-    /// Process a plant-link frame received at `now`.
+    /// Process a plant-link frame whose state was true at `now`: its stamp, or its receipt
+    /// when it carries none.
     fn handle_plant_link(&mut self, now: Duration, frame: &Frame, out: &mut NodeOutput) {
         let _ = (now, frame, out);
     }

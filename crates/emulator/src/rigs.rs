@@ -224,4 +224,8 @@ impl<N: Node> Node for Rigs<N> {
     fn report(&self) -> RigsReport<N::Report> {
         RigsReport(self.nodes.iter().map(N::report).collect())
     }
+
+    fn samples_on(&self, frame: &Frame) -> bool {
+        self.nodes.iter().any(|node| node.samples_on(frame))
+    }
 }

@@ -12,12 +12,12 @@ use std::time::Duration;
 
 use bus::gated::Gated;
 use bus::{Bus, Frame, Received, Timestamp};
-use protocol::plant_link::plant_state_id;
+use protocol::plant_link::{self, PlantState, plant_state_id};
 use rig::ConfigError;
 use tokio::time::{Instant, sleep_until};
 
 use crate::node::{Node, NodeOutput};
-use crate::truth::{PlantSampler, PlantServer, TruthSource};
+use crate::truth::{LINK_WAIT, LinkCoverage, PlantSampler, PlantServer, TruthSource};
 
 /// Why [`serve`] stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +51,9 @@ pub struct ServeSummary<R> {
     pub plant_send_failures: u64,
     /// Non-fatal errors either bus reported (error frames, bus-off, link down).
     pub bus_errors: u64,
+    /// Samples taken without the plant states of their instant: the plant link brought them
+    /// not within [`LINK_WAIT`].
+    pub link_waits_given_up: u64,
 }
 
 /// How often a send that keeps failing is logged again, with the count since the last log.
@@ -87,6 +90,24 @@ impl SendWarnings {
 
 type Item = Result<Received, bus::Error>;
 
+/// The instant a control-bus frame stands for: when it was received.
+fn received_at(rx: &Received) -> Timestamp {
+    rx.timestamp
+}
+
+/// The instant a plant-link frame stands for: when its state was true, by the stamp the
+/// publisher gave it, never later than its receipt (a clock ahead of this one); its receipt
+/// when it carries no stamp.
+fn state_at(rx: &Received) -> Timestamp {
+    plant_link::Packet::new_checked(rx.frame.data())
+        .map(|p| p.stamp_ns())
+        .ok()
+        .filter(|&ns| ns != 0)
+        .map_or(rx.timestamp, |ns| {
+            Timestamp::from_nanos(ns).min(rx.timestamp)
+        })
+}
+
 /// A bus and the item read from it ahead of its turn.
 struct Held<B> {
     bus: B,
@@ -101,14 +122,18 @@ impl<B: Bus> Held<B> {
         }
     }
 
-    /// The next item already received and stamped no later than `until` (any, for `None`;
-    /// errors at once); a later one is held for its turn.
-    async fn ready_until(&mut self, until: Option<Timestamp>) -> Option<Item> {
+    /// The next item already received whose `instant` is no later than `until` (any, for
+    /// `None`; errors at once); a later one is held for its turn.
+    async fn ready_until(
+        &mut self,
+        until: Option<Timestamp>,
+        instant: fn(&Received) -> Timestamp,
+    ) -> Option<Item> {
         let item = match self.item.take() {
             Some(item) => item,
             None => self.bus.recv_if_ready().await?,
         };
-        if matches!((&item, until), (Ok(rx), Some(until)) if rx.timestamp > until) {
+        if matches!((&item, until), (Ok(rx), Some(until)) if instant(rx) > until) {
             self.item = Some(item);
             return None;
         }
@@ -128,6 +153,10 @@ struct Io<C, P> {
     plant_link: Held<P>,
     /// The plant link carries states to this node.
     listen_plant_link: bool,
+    /// What the plant link has brought, for the wait before a sample.
+    coverage: LinkCoverage,
+    /// Samples taken after [`LINK_WAIT`] without the states of their instant.
+    link_waits_given_up: u64,
     server: Option<PlantServer>,
     sampler: Option<PlantSampler>,
     /// The stamp of the last state taken from the sampler.
@@ -182,7 +211,13 @@ impl<C: Bus, P: Bus> Io<C, P> {
                 }
             }
         }
+        let t0 = self.t0;
+        let stamped = |state: PlantState, at: Duration| PlantState {
+            stamp_ns: (t0 + at).as_nanos(),
+            ..state
+        };
         for &(at, state, block) in &self.out.plant_link {
+            let state = stamped(state, at);
             // `embedded_can::Frame::new` keeps `bus::Frame` to classic frames; the plant link
             // is CAN FD.
             let frame = plant_state_id(block)
@@ -208,8 +243,8 @@ impl<C: Bus, P: Bus> Io<C, P> {
             tracing::warn!(bus = self.control.bus.name(), "{event}");
         }
         if let Some(server) = &self.server {
-            let t0 = self.t0;
-            let published = self.out.plant_link.iter().map(|&(at, s, _)| (t0 + at, s));
+            let published =
+                (self.out.plant_link.iter()).map(|&(at, s, _)| (t0 + at, stamped(s, at)));
             server.advanced(self.reached, published);
         }
         Ok(())
@@ -234,6 +269,9 @@ impl<C: Bus, P: Bus> Io<C, P> {
         };
         if self.listen_plant_link {
             self.take_plant_link(node, Some(rx.timestamp)).await?;
+            if node.samples_on(&rx.frame) {
+                self.await_link(node, rx.timestamp).await?;
+            }
         }
         if self.sampler.is_some() && node.samples_on(&rx.frame) {
             self.sample(node, rx.timestamp).await;
@@ -243,11 +281,36 @@ impl<C: Bus, P: Bus> Io<C, P> {
             .await
     }
 
-    /// Hand a plant-link item to the node.
+    /// Before a sample at `at`: wait for the plant states still due up to `at`
+    /// ([`LinkCoverage::covers`]), until [`LINK_WAIT`] after `at` at most.
+    async fn await_link<N: Node>(&mut self, node: &mut N, at: Timestamp) -> Result<(), RunError> {
+        let give_up = at + LINK_WAIT;
+        while !self.coverage.covers(at) {
+            let left = give_up.saturating_since(self.control.bus.now());
+            let item = match tokio::time::timeout(left, self.plant_link.recv()).await {
+                Ok(item) => item,
+                Err(_) => {
+                    self.link_waits_given_up += 1;
+                    return Ok(());
+                }
+            };
+            if matches!(&item, Ok(rx) if state_at(rx) > at) {
+                // The publisher has passed the instant: what came before it is all there is.
+                self.plant_link.item = Some(item);
+                return Ok(());
+            }
+            self.on_plant_link(node, item).await?;
+        }
+        Ok(())
+    }
+
+    /// Hand a plant-link item to the node, at the instant its state was true.
     async fn on_plant_link<N: Node>(&mut self, node: &mut N, item: Item) -> Result<(), RunError> {
         match item {
             Ok(rx) => {
-                let now = self.since_start(rx.timestamp);
+                let at = state_at(&rx);
+                self.coverage.took(rx.frame.raw_id(), at);
+                let now = self.since_start(at);
                 self.call(node, now, |node, now, out| {
                     node.handle_plant_link(now, &rx.frame, out);
                 })
@@ -269,7 +332,7 @@ impl<C: Bus, P: Bus> Io<C, P> {
         node: &mut N,
         until: Option<Timestamp>,
     ) -> Result<(), RunError> {
-        while let Some(item) = self.plant_link.ready_until(until).await {
+        while let Some(item) = self.plant_link.ready_until(until, state_at).await {
             self.on_plant_link(node, item).await?;
         }
         Ok(())
@@ -291,7 +354,7 @@ impl<C: Bus, P: Bus> Io<C, P> {
     /// A sampler waits for the state at `at`: handle this node's frames up to `at`, in order,
     /// then advance the node to `at`.
     async fn on_request<N: Node>(&mut self, node: &mut N, at: Timestamp) -> Result<(), RunError> {
-        while let Some(item) = self.control.ready_until(Some(at)).await {
+        while let Some(item) = self.control.ready_until(Some(at), received_at).await {
             self.on_control(node, item).await?;
         }
         if self.reached < at {
@@ -352,6 +415,8 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
             item: None,
         },
         listen_plant_link: !plant_filters.is_empty(),
+        coverage: LinkCoverage::default(),
+        link_waits_given_up: 0,
         server,
         sampler,
         sampled: None,
@@ -445,6 +510,7 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
         plant_states_sent: io.plant_states_sent,
         plant_send_failures: io.plant_warnings.failures(),
         bus_errors: io.bus_errors,
+        link_waits_given_up: io.link_waits_given_up,
     };
     tracing::info!(
         report = %summary.report,
@@ -453,6 +519,7 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
         plant_states_sent = summary.plant_states_sent,
         plant_send_failures = summary.plant_send_failures,
         bus_errors = summary.bus_errors,
+        link_waits_given_up = summary.link_waits_given_up,
         "{} stopped",
         N::NAME
     );

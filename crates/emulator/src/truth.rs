@@ -1,8 +1,11 @@
 //! How the true plant state reaches the encoders.
 //!
 //! Between processes (SocketCAN) it travels on the plant link: the drive steps its physics on
-//! a timer and publishes every `drive.plant_state_every`-th state; the encoders take what
-//! arrives and extrapolate from it ([`TruthSource::Link`]).
+//! a timer and publishes every `drive.plant_state_every`-th state, stamped with the instant it
+//! was true; the encoders take what arrives and extrapolate from it ([`TruthSource::Link`]).
+//! A drive that runs behind (its process stalled, then replaying the steps it missed) sends
+//! the states of a sampling instant after the SYNC of that instant: an encoder about to sample
+//! waits for them, a bounded time, while [`LinkCoverage`] says they are still due.
 //!
 //! In one process (the simulated rig) the harness wires a [`SamplingHub`] between the drive
 //! and the encoders: the drive steps its physics only when a call comes, and an encoder that is
@@ -224,9 +227,78 @@ impl PlantSampler {
     }
 }
 
+/// The longest an encoder waits for the plant states of its sampling instant
+/// ([`LinkCoverage`]), counted from the instant: a stalled drive catches up within it, and an
+/// encoder frame a few milliseconds late still serves the cycle.
+pub const LINK_WAIT: Duration = Duration::from_millis(10);
+
+/// A publisher whose newest state is this much older than the sampling instant is not waited
+/// for (a drive that stopped or vanished): the encoders hold what they have.
+pub const LINK_STALE: Duration = Duration::from_millis(50);
+
+/// Which plant states the plant link has brought, per plant-link ID: the instant of the
+/// newest, and the spacing of the last two (the publisher's interval). Pure.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LinkCoverage {
+    /// (CAN ID, newest instant, interval).
+    publishers: Vec<(u32, Timestamp, Option<Duration>)>,
+}
+
+impl LinkCoverage {
+    /// A state of publisher `id`, true at `at`, was taken.
+    pub fn took(&mut self, id: u32, at: Timestamp) {
+        match self.publishers.iter_mut().find(|(i, _, _)| *i == id) {
+            Some((_, newest, interval)) => {
+                if at > *newest {
+                    *interval = Some(at.saturating_since(*newest));
+                    *newest = at;
+                }
+            }
+            None => self.publishers.push((id, at, None)),
+        }
+    }
+
+    /// True unless a publisher's next state is due at or before `at` and has not come: a
+    /// state of its `at` is still to arrive. A publisher heard once (interval unknown) or
+    /// silent for longer than [`LINK_STALE`] is not waited for.
+    pub fn covers(&self, at: Timestamp) -> bool {
+        self.publishers.iter().all(|&(_, newest, interval)| {
+            let Some(interval) = interval else {
+                return true;
+            };
+            newest + interval > at || newest + LINK_STALE < at
+        })
+    }
+}
+
 #[cfg(test)]
 mod test {
     use super::*;
+
+    #[test]
+    fn the_link_covers_an_instant_once_the_state_due_before_it_came() {
+        let mut link = LinkCoverage::default();
+        assert!(link.covers(at(100)), "nothing heard: nothing to wait for");
+        link.took(0x10, at(10));
+        assert!(link.covers(at(100)), "the interval is not known yet");
+        link.took(0x10, at(20));
+        // States every 10 ms: the one of 30 ms is due for a sample at 30 ms, not at 29 ms.
+        assert!(link.covers(at(29)));
+        assert!(!link.covers(at(30)));
+        assert!(!link.covers(at(70)));
+        assert!(link.covers(at(71)), "silent for more than 50 ms: gone");
+        // An older state (a reordered frame) changes nothing.
+        link.took(0x10, at(15));
+        assert!(!link.covers(at(30)));
+        link.took(0x10, at(30));
+        assert!(link.covers(at(30)));
+        // A second publisher that runs behind holds the instant back.
+        link.took(0x11, at(5));
+        link.took(0x11, at(15));
+        assert!(!link.covers(at(30)));
+        link.took(0x11, at(25));
+        assert!(link.covers(at(30)));
+    }
 
     fn at(ms: u64) -> Timestamp {
         Timestamp::new(Duration::from_millis(ms))
