@@ -64,6 +64,9 @@ pub struct Emulator {
     sync_cob_id: CobId,
     /// The control-bus frames on which a node samples its position.
     sampling: Vec<Filter>,
+    /// How long an answer may wait for the plant states of its instant: a quarter of the
+    /// sample period, which leaves the controller three quarters of its cycle.
+    plant_link_wait: Duration,
     counters: EncoderCounters,
 }
 
@@ -75,6 +78,7 @@ impl Emulator {
             pendulum: EncoderNode::new(&setup.pendulum, setup),
             sync_cob_id: CobId::SYNC,
             sampling: Vec::new(),
+            plant_link_wait: setup.sample_period / 4,
             counters: EncoderCounters::default(),
         };
         emulator.sampling = emulator.sampling_filters();
@@ -104,6 +108,12 @@ impl Emulator {
     /// True if a node samples its position while handling `frame`.
     pub fn samples_on(&self, frame: &bus::Frame) -> bool {
         Filter::list_matches(Some(&self.sampling), frame)
+    }
+
+    /// How long past a sampling instant an answer may wait for the plant states of that
+    /// instant (a quarter of the sample period).
+    pub fn plant_link_wait(&self) -> Duration {
+        self.plant_link_wait
     }
 
     /// True if a poll may sample: a TPDO goes on its own event timer.

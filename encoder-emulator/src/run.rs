@@ -96,6 +96,10 @@ impl Node for Emulator {
         Emulator::samples_on(self, frame)
     }
 
+    fn plant_link_wait(&self) -> Duration {
+        Emulator::plant_link_wait(self)
+    }
+
     fn samples_on_poll(&self) -> bool {
         Emulator::samples_on_poll(self)
     }

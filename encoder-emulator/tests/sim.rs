@@ -211,7 +211,7 @@ async fn a_drive_running_behind_is_waited_for_and_its_states_count_at_their_stam
     // then replays its steps), or never.
     let cycles: [(u32, u32, Option<u32>); 5] = [
         (1, 0, None),
-        (2, 3, Some(3)),
+        (2, 2, Some(2)),
         (3, 4, None),
         (4, 0, None),
         (10, 0, None),
@@ -258,10 +258,11 @@ async fn a_drive_running_behind_is_waited_for_and_its_states_count_at_their_stam
         [
             // On time: the state of the SYNC's instant, at once.
             (1, 1000, 0),
-            // Its last three states 3 ms late: waited for them, the state of 20 ms.
-            (2, 2000, 3),
-            // Its last four states never came: given up after 10 ms, the state of 26 ms.
-            (3, 2600, 10),
+            // Its last two states 2 ms late: waited for them, the state of 20 ms.
+            (2, 2000, 2),
+            // Its last four states never came: given up after a quarter of the 10 ms period
+            // (2.5 ms, on tokio's whole-millisecond timer 3 ms), the state of 26 ms.
+            (3, 2600, 3),
             (4, 4000, 0),
             // The drive gone for 60 ms: not waited for, the last state held.
             (10, 4000, 0),

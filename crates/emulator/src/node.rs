@@ -115,6 +115,13 @@ pub trait Node {
         false
     }
 
+    /// How long past a sampling instant the node may wait for plant states the plant link
+    /// still owes that instant (a drive running behind), before it samples what it has: the
+    /// delay its answers may take. Zero: never waits.
+    fn plant_link_wait(&self) -> Duration {
+        Duration::ZERO
+    }
+
     /// True if [`Node::poll`] may sample the true plant state.
     fn samples_on_poll(&self) -> bool {
         false

@@ -228,4 +228,12 @@ impl<N: Node> Node for Rigs<N> {
     fn samples_on(&self, frame: &Frame) -> bool {
         self.nodes.iter().any(|node| node.samples_on(frame))
     }
+
+    fn plant_link_wait(&self) -> Duration {
+        self.nodes
+            .iter()
+            .map(N::plant_link_wait)
+            .max()
+            .unwrap_or_default()
+    }
 }

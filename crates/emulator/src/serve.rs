@@ -17,7 +17,7 @@ use rig::ConfigError;
 use tokio::time::{Instant, sleep_until};
 
 use crate::node::{Node, NodeOutput};
-use crate::truth::{LINK_WAIT, LinkCoverage, PlantSampler, PlantServer, TruthSource};
+use crate::truth::{LinkCoverage, PlantSampler, PlantServer, TruthSource};
 
 /// Why [`serve`] stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -52,7 +52,7 @@ pub struct ServeSummary<R> {
     /// Non-fatal errors either bus reported (error frames, bus-off, link down).
     pub bus_errors: u64,
     /// Samples taken without the plant states of their instant: the plant link brought them
-    /// not within [`LINK_WAIT`].
+    /// not within [`Node::plant_link_wait`].
     pub link_waits_given_up: u64,
 }
 
@@ -155,7 +155,7 @@ struct Io<C, P> {
     listen_plant_link: bool,
     /// What the plant link has brought, for the wait before a sample.
     coverage: LinkCoverage,
-    /// Samples taken after [`LINK_WAIT`] without the states of their instant.
+    /// Samples taken after [`Node::plant_link_wait`] without the states of their instant.
     link_waits_given_up: u64,
     server: Option<PlantServer>,
     sampler: Option<PlantSampler>,
@@ -269,7 +269,7 @@ impl<C: Bus, P: Bus> Io<C, P> {
         };
         if self.listen_plant_link {
             self.take_plant_link(node, Some(rx.timestamp)).await?;
-            if node.samples_on(&rx.frame) {
+            if node.samples_on(&rx.frame) && !node.plant_link_wait().is_zero() {
                 self.await_link(node, rx.timestamp).await?;
             }
         }
@@ -282,9 +282,9 @@ impl<C: Bus, P: Bus> Io<C, P> {
     }
 
     /// Before a sample at `at`: wait for the plant states still due up to `at`
-    /// ([`LinkCoverage::covers`]), until [`LINK_WAIT`] after `at` at most.
+    /// ([`LinkCoverage::covers`]), until [`Node::plant_link_wait`] after `at` at most.
     async fn await_link<N: Node>(&mut self, node: &mut N, at: Timestamp) -> Result<(), RunError> {
-        let give_up = at + LINK_WAIT;
+        let give_up = at + node.plant_link_wait();
         while !self.coverage.covers(at) {
             let left = give_up.saturating_since(self.control.bus.now());
             let item = match tokio::time::timeout(left, self.plant_link.recv()).await {

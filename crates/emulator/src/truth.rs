@@ -5,7 +5,8 @@
 //! was true; the encoders take what arrives and extrapolate from it ([`TruthSource::Link`]).
 //! A drive that runs behind (its process stalled, then replaying the steps it missed) sends
 //! the states of a sampling instant after the SYNC of that instant: an encoder about to sample
-//! waits for them, a bounded time, while [`LinkCoverage`] says they are still due.
+//! waits for them while [`LinkCoverage`] says they are still due, at most
+//! [`crate::Node::plant_link_wait`], and then samples what it has, placed at its stamp.
 //!
 //! In one process (the simulated rig) the harness wires a [`SamplingHub`] between the drive
 //! and the encoders: the drive steps its physics only when a call comes, and an encoder that is
@@ -226,11 +227,6 @@ impl PlantSampler {
         .await
     }
 }
-
-/// The longest an encoder waits for the plant states of its sampling instant
-/// ([`LinkCoverage`]), counted from the instant: a stalled drive catches up within it, and an
-/// encoder frame a few milliseconds late still serves the cycle.
-pub const LINK_WAIT: Duration = Duration::from_millis(10);
 
 /// A publisher whose newest state is this much older than the sampling instant is not waited
 /// for (a drive that stopped or vanished): the encoders hold what they have.
