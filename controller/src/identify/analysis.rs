@@ -195,13 +195,7 @@ pub fn analyse(
         .iter()
         .skip_while(|r| r.stage != Stage::Excite)
         .collect();
-    let angle_sign = pendulum_sign(
-        &window,
-        position_sign,
-        swing.centre_rad,
-        &response,
-        sample_period_s,
-    );
+    let angle_sign = pendulum_sign(&window, position_sign, swing.centre_rad, &response);
     Ok(Identified {
         position_sign,
         angle_sign,
@@ -336,19 +330,25 @@ fn pendulum_sign(
     position_sign: f64,
     centre: f64,
     response: &PendulumResponse,
-    ts: f64,
 ) -> f64 {
     let (mut theta, mut omega) = (0.0f64, 0.0f64);
     let mut correlation = 0.0;
     for j in 2..rows.len() {
+        // The cart's acceleration on the instants the rows were sampled at (late and skipped
+        // cycles stretch the intervals; a swing simulated on the nominal grid drifts in phase).
         let x = |i: usize| position_sign * rows[i].position;
-        let accel = (x(j) - 2.0 * x(j - 1) + x(j - 2)) / (ts * ts);
-        // Semi-implicit Euler at the sample rate: stable for the swing's low frequency.
-        omega += ts
+        let h1 = rows[j - 1].time_s - rows[j - 2].time_s;
+        let h2 = rows[j].time_s - rows[j - 1].time_s;
+        if !(h1 > 0.0 && h2 > 0.0) {
+            continue;
+        }
+        let accel = 2.0 * ((x(j) - x(j - 1)) / h2 - (x(j - 1) - x(j - 2)) / h1) / (h1 + h2);
+        // Semi-implicit Euler over each interval: stable for the swing's low frequency.
+        omega += h2
             * (response.per_acceleration * accel
                 - response.natural_squared * theta
                 - response.friction_per_s * omega);
-        theta += ts * omega;
+        theta += h2 * omega;
         correlation += theta * (rows[j].angle - centre);
     }
     if correlation < 0.0 { -1.0 } else { 1.0 }

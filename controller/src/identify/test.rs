@@ -169,6 +169,19 @@ fn a_cart_sampled_by_late_syncs_is_identified_on_the_instants_it_was_sampled_at(
 }
 
 #[test]
+fn both_signs_are_found_on_the_instants_of_a_guest_that_skips_every_third_cycle() {
+    // SYNCs late by |N(0, 2.5 ms)| and one cycle in 3 skipped: the pendulum's sign comes from
+    // the model's swing simulated over the sampled instants. Simulated on the nominal grid,
+    // the model's swing runs a third slow and the sign comes out wrong.
+    let id = identify(&Truth {
+        sync_lateness_s: 0.0025,
+        skip_every: 3,
+        ..unlike_the_model()
+    });
+    assert_eq!((id.position_sign, id.angle_sign), (-1.0, 1.0), "{id:?}");
+}
+
+#[test]
 fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model() {
     let truth = Truth {
         time_constant_s: 0.01,

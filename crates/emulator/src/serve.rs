@@ -286,13 +286,23 @@ impl<C: Bus, P: Bus> Io<C, P> {
     async fn await_link<N: Node>(&mut self, node: &mut N, at: Timestamp) -> Result<(), RunError> {
         let give_up = at + node.plant_link_wait();
         while !self.coverage.covers(at) {
+            // What already came needs no timer (a timer costs a tick of tokio's clock even
+            // when it is due): a node working off a backlog never waits.
+            let ready = self.plant_link.ready_until(None, state_at).await;
             let left = give_up.saturating_since(self.control.bus.now());
-            let item = match tokio::time::timeout(left, self.plant_link.recv()).await {
-                Ok(item) => item,
-                Err(_) => {
+            let item = match ready {
+                Some(item) => item,
+                None if left.is_zero() => {
                     self.link_waits_given_up += 1;
                     return Ok(());
                 }
+                None => match tokio::time::timeout(left, self.plant_link.recv()).await {
+                    Ok(item) => item,
+                    Err(_) => {
+                        self.link_waits_given_up += 1;
+                        return Ok(());
+                    }
+                },
             };
             if matches!(&item, Ok(rx) if state_at(rx) > at) {
                 // The publisher has passed the instant: what came before it is all there is.

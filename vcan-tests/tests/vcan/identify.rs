@@ -5,13 +5,11 @@
 //!
 //! Nothing here is judged on timing: the VM wakes programs late by milliseconds, and the run
 //! is judged on where the cart ends. The fits take the record at the instants it was sampled
-//! (each cycle's SYNC), so late and skipped cycles do not bend the time axis. What they cannot
-//! see is the encoder emulator's sample itself: it extrapolates the latest drive state it has
-//! to the SYNC's instant with that state's velocity, and when the drive emulator has stalled,
-//! that state is old and the position lags the servo's accelerations, which reads as a longer
-//! T. On a guest whose SYNCs came 26–31 ms apart at p99 this gave T 40–54 ms (K, the offset
-//! and l stayed within 3 %); on one that kept up, 25.4 ms. An encoder that waited for the drive
-//! state covering its sampling instant would remove it.
+//! (each cycle's SYNC), so late and skipped cycles do not bend the time axis. The encoder
+//! emulator samples the drive emulator's states at the instants they were true (the plant
+//! link stamps them), and waits up to a quarter of the period for the states a stalled drive
+//! still owes its SYNC: with the states placed at their receipt instead, a guest whose drive
+//! emulator published up to 350 ms late gave T 40–54 ms.
 
 use std::time::Duration;
 
@@ -135,18 +133,9 @@ vcan_test!(
             eprintln!("[identify] {what}: identified {got:.5}, truth {want:.5}");
         }
         let relative = |got: f64, want: f64| ((got - want) / want).abs();
-        // Inside the software-emulated VM the encoder emulator's samples lag when the drive
-        // emulator stalls (the module's note): there T is only checked for gross errors
-        // (25 %); elsewhere it gets the 5 % the other values get everywhere.
-        let t_tolerance = if std::env::var_os(vcan_tests::env::IN_VM_VAR).is_some() {
-            0.25
-        } else {
-            0.05
-        };
         assert!(
-            relative(time_constant, TRUE_TIME_CONSTANT_S) <= t_tolerance,
-            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±{} %)",
-            t_tolerance * 100.0
+            relative(time_constant, TRUE_TIME_CONSTANT_S) <= 0.05,
+            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±5 %)"
         );
         assert!(
             relative(gain, TRUE_GAIN) <= 0.05,
