@@ -11,10 +11,10 @@
 //! still owes its SYNC: with the states placed at their receipt instead, a guest whose drive
 //! emulator published up to 350 ms late gave T 40–54 ms; with them, the samples are within
 //! 64 µm of the truth at p90 (4.4 mm before). What is left is the controller's side: in such
-//! a guest one cycle in eight has its encoder answer arrive after the next SYNC, and the
-//! record holds the previous value at that cycle's instant, which the servo fit reads as lag
-//! (T 18.6 and 24.2 ms in two runs). Rows whose positions were not fresh in their cycle should
-//! carry no weight in the fits.
+//! a guest one SYNC in fifteen gets no encoder answer within its cycle (its SYNCs come 4 to
+//! 17 ms apart), the answer is taken in the next cycle, and until the encoder catches up every
+//! sample stands one SYNC later than it was taken. A CiA 406 TPDO carries no SYNC counter, so
+//! the record cannot tell; the servo fit reads it as lag (T 18.6 and 24.2 ms in two runs).
 
 use std::time::Duration;
 
