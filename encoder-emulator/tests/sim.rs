@@ -21,7 +21,7 @@ fn start(config: Config) -> Rig {
 /// Publish a plant state as the drive would.
 async fn publish(rig: &mut Rig, state: PlantState) {
     // `PlantState::to_frame` goes through `embedded_can::Frame::new`, which `bus::Frame`
-    // keeps to classic frames; the FD constructor carries the 48 bytes.
+    // keeps to classic frames; the FD constructor carries the 64 bytes.
     let id = StandardId::from(protocol::plant_link::PLANT_STATE_ID);
     let frame = Frame::fd(id, &state.to_bytes()).unwrap();
     rig.plant_link.send(&frame).await.unwrap();
