@@ -511,7 +511,6 @@ impl Run {
         let c = self.s.control.compute(stopping, latency, self.sync_counter);
         let time_s = c.row.time_s;
         self.mpc.add(c.row.mpc);
-        out.push(super::Action::Record(c.row));
         match c.switched {
             Some(Phase::Balancing) => {
                 out.log(
@@ -552,6 +551,9 @@ impl Run {
                 self.stop_for(StopCause::BusFailure { reason }, "command not sent", out);
             }
         }
+        // The row after the command: handing it to the writer thread wakes that thread, which
+        // is no business of the command's way to the bus.
+        out.push(super::Action::Record(c.row));
     }
 }
 
