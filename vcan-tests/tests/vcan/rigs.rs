@@ -9,10 +9,10 @@ use vcan_tests::canopen::rig_truth;
 use vcan_tests::configs;
 use vcan_tests::rig::{self, DRIVE, ENCODERS, RIG_CONTROLLERS, Rig, RigSpec};
 
-/// Twelve programs share the emulated guest's two CPUs, and a controller or an emulator stalls
-/// for longer than the suite's profile forgives (drives took a controller silent for 10
-/// periods for a dead one, EMCY 0x8250): the drives wait 50 periods for a command, the
-/// controllers 8 cycles for an encoder.
+/// Five rig programs and two candumps share the emulated guest's two CPUs, and a controller or
+/// an emulator stalls for longer than the suite's profile forgives (drives took a controller
+/// silent for 10 periods for a dead one, EMCY 0x8250): the drives wait 50 periods for a
+/// command, the controllers 8 cycles for an encoder.
 const STALL_TOLERANT: &str =
     "[timing]\nrpdo_timeout_periods = 50\n[controller]\nstale_cycles = 8\n";
 
@@ -27,9 +27,6 @@ const ANGLE_LIMIT_DEG: f64 = 5.0;
 const FINAL_TOLERANCE_M: f64 = 0.005;
 
 vcan_test!(
-    #[ignore = "three rigs (twelve programs) outrun the software-emulated guest's two CPUs: \
-                drives and controllers stall past their deadlines; run with \
-                `vcan-tests/run --include-ignored rigs::` where the guest has KVM or on real SocketCAN"]
     three_rigs_as_three_controllers_all_balance,
     |dir| {
         let spec = RigSpec {
