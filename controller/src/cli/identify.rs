@@ -265,6 +265,7 @@ fn servo_panels(config: &rig::Config, rows: &[Row], id: &Identified) -> Vec<Pane
         command: &command,
         position: &position,
         reaction: id.rotary.map(|_| angle.as_slice()),
+        trusted: None,
     };
     // The fit again: its initial state, and its prediction in the sensor's own sign.
     let predicted = fit::fit_servo(&record)

@@ -359,12 +359,14 @@ impl ControlStep {
             cause = supervisor::check(&self.limits, &obs);
         }
         // The experiment sees the sensors as they count, before any configured sign.
+        let fresh = self.both_fresh();
         let identify = match (self.phase, self.experiment.as_mut()) {
             (Phase::Identifying, Some(e)) if !stopping && cause.is_none() => {
                 match e.step(Sample {
                     time_s: self.sync_at.as_secs_f64(),
                     position: self.measured[0],
                     angle: self.measured[1],
+                    fresh,
                 }) {
                     experiment::Step::Command(u) => Some(u),
                     experiment::Step::Done => {

@@ -3,6 +3,7 @@
 //! motor and its pendulum must be to respond so.
 
 use std::f64::consts::TAU;
+use std::ops::Range;
 
 use nalgebra::{Complex, Matrix2, Vector2};
 
@@ -104,7 +105,8 @@ pub enum AnalysisError {
     Unphysical { what: &'static str, value: f64 },
 }
 
-fn stage(rows: &[Row], which: Stage) -> Result<&[Row], AnalysisError> {
+/// Where stage `which` lies in `rows`.
+fn stage(rows: &[Row], which: Stage) -> Result<Range<usize>, AnalysisError> {
     let first = rows
         .iter()
         .position(|r| r.stage == which)
@@ -113,7 +115,17 @@ fn stage(rows: &[Row], which: Stage) -> Result<&[Row], AnalysisError> {
         .iter()
         .take_while(|r| r.stage == which)
         .count();
-    Ok(&rows[first..first + len])
+    Ok(first..first + len)
+}
+
+/// The rows whose values are of their own instant: fresh, after a fresh one. After a cycle
+/// in which a sensor did not answer (its value held), the next cycle's first answer may be
+/// the late one of the cycle before, taken as this cycle's: a CiA 406 transmit PDO carries
+/// no SYNC counter to tell.
+fn trusted(rows: &[Row]) -> Vec<bool> {
+    (0..rows.len())
+        .map(|j| rows[j].fresh && (j == 0 || rows[j - 1].fresh))
+        .collect()
 }
 
 /// Analyse a whole experiment's record, run as `spec` describes on `mechanism`.
@@ -127,7 +139,9 @@ pub fn analyse(
     mechanism: &Mechanism,
 ) -> Result<Identified, AnalysisError> {
     let sample_period_s = spec.sample_period_s;
-    let servo_rows = stage(rows, Stage::Servo)?;
+    let trusted = trusted(rows);
+    let servo_range = stage(rows, Stage::Servo)?;
+    let servo_rows = &rows[servo_range.clone()];
     let command: Vec<f64> = servo_rows.iter().map(|r| r.command).collect();
     let position: Vec<f64> = servo_rows.iter().map(|r| r.position).collect();
     let reaction: Vec<f64> = servo_rows.iter().map(|r| r.angle).collect();
@@ -142,13 +156,20 @@ pub fn analyse(
             Mechanism::Cart { .. } => None,
             Mechanism::Rotary(_) => Some(&reaction),
         },
+        trusted: Some(&trusted[servo_range]),
     })
     .map_err(AnalysisError::Servo)?;
     let position_sign = if servo.gain.value < 0.0 { -1.0 } else { 1.0 };
     servo.gain.value *= position_sign;
     servo.bias.value *= position_sign;
 
-    let swing_rows = stage(rows, Stage::Swing)?;
+    // The swing needs no command: its untrusted samples simply leave the record.
+    let swing_range = stage(rows, Stage::Swing)?;
+    let swing_rows: Vec<&Row> = rows[swing_range.clone()]
+        .iter()
+        .zip(&trusted[swing_range])
+        .filter_map(|(r, &ok)| ok.then_some(r))
+        .collect();
     let angle: Vec<f64> = swing_rows.iter().map(|r| r.angle).collect();
     let swing_times: Vec<f64> = swing_rows.iter().map(|r| r.time_s).collect();
     let swing = fit::fit_swing(&SwingRecord {
@@ -190,12 +211,14 @@ pub fn analyse(
 
     // The pendulum's sign: the measured swing against the model's response to the measured
     // motion, over the excitation and what follows it.
-    stage(rows, Stage::Excite)?;
-    let window: Vec<&Row> = rows
-        .iter()
-        .skip_while(|r| r.stage != Stage::Excite)
-        .collect();
-    let angle_sign = pendulum_sign(&window, position_sign, swing.centre_rad, &response);
+    let excite = stage(rows, Stage::Excite)?;
+    let angle_sign = pendulum_sign(
+        &rows[excite.start..],
+        &trusted[excite.start..],
+        position_sign,
+        swing.centre_rad,
+        &response,
+    );
     Ok(Identified {
         position_sign,
         angle_sign,
@@ -326,7 +349,8 @@ fn pendulum_from_mode(known: &RotaryKnown, arm_damping: f64, s: Complex<f64>) ->
 /// +1 if the measured angle follows the model's response to the measured motion, −1 if it
 /// mirrors it.
 fn pendulum_sign(
-    rows: &[&Row],
+    rows: &[Row],
+    trusted: &[bool],
     position_sign: f64,
     centre: f64,
     response: &PendulumResponse,
@@ -342,14 +366,22 @@ fn pendulum_sign(
         if !(h1 > 0.0 && h2 > 0.0) {
             continue;
         }
-        let accel = 2.0 * ((x(j) - x(j - 1)) / h2 - (x(j - 1) - x(j - 2)) / h1) / (h1 + h2);
+        // A held value and the jump after it are no acceleration of the cart.
+        let known = trusted[j] && trusted[j - 1] && trusted[j - 2];
+        let accel = if known {
+            2.0 * ((x(j) - x(j - 1)) / h2 - (x(j - 1) - x(j - 2)) / h1) / (h1 + h2)
+        } else {
+            0.0
+        };
         // Semi-implicit Euler over each interval: stable for the swing's low frequency.
         omega += h2
             * (response.per_acceleration * accel
                 - response.natural_squared * theta
                 - response.friction_per_s * omega);
         theta += h2 * omega;
-        correlation += theta * (rows[j].angle - centre);
+        if trusted[j] {
+            correlation += theta * (rows[j].angle - centre);
+        }
     }
     if correlation < 0.0 { -1.0 } else { 1.0 }
 }

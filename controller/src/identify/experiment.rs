@@ -169,6 +169,8 @@ pub struct Sample {
     pub time_s: f64,
     pub position: f64,
     pub angle: f64,
+    /// Both sensors answered in this cycle; false: a value is held from an earlier one.
+    pub fresh: bool,
 }
 
 /// What the experiment asks for this cycle.
@@ -212,6 +214,8 @@ pub struct Row {
     pub stage: Stage,
     /// The cycle's SYNC, in s (any origin).
     pub time_s: f64,
+    /// Both sensors answered in this cycle ([`Sample::fresh`]).
+    pub fresh: bool,
     pub position: f64,
     pub angle: f64,
     pub command: f64,
@@ -386,6 +390,7 @@ impl Experiment {
         self.rows.push(Row {
             stage,
             time_s: sample.time_s,
+            fresh: sample.fresh,
             position: sample.position,
             angle: sample.angle,
             command,

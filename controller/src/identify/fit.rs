@@ -81,6 +81,11 @@ pub struct ServoRecord<'a> {
     /// rotary arm, `a·θ̈ + b·β̈ = e·V − F·θ̇`): the model gets `h·(β − L_T[β])`, L_T the servo's
     /// own first-order lag, h (= −b/a in the model's signs) fitted with the others.
     pub reaction: Option<&'a [f64]>,
+    /// Which samples the fit may trust, where some may not be of their instant (a sensor's
+    /// answer that came a cycle late leaves a held value at one instant and its own at the
+    /// next): the others still drive the model with their commands but weigh nothing in the
+    /// fit. `None`: all.
+    pub trusted: Option<&'a [bool]>,
 }
 
 /// A first-order servo with dead time: `T·v̇ + v = K·u(t − d) + b`, `ẋ = v`.
@@ -137,6 +142,23 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
     if let Some(times) = record.times_s {
         check_times(times, n)?;
     }
+    if let Some(trusted) = record.trusted
+        && trusted.len() < n
+    {
+        return Err(FitError::TooShort {
+            got: trusted.len(),
+            need: n,
+        });
+    }
+    let keep: Vec<usize> = (0..n)
+        .filter(|&j| record.trusted.is_none_or(|t| t[j]))
+        .collect();
+    if keep.len() < SERVO_MIN_SAMPLES {
+        return Err(FitError::TooShort {
+            got: keep.len(),
+            need: SERVO_MIN_SAMPLES,
+        });
+    }
     let record = ServoRecord {
         sample_period_s: record.sample_period_s,
         times_s: record.times_s.map(|t| &t[..n]),
@@ -144,6 +166,7 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
         command: &record.command[..n],
         position: &record.position[..n],
         reaction: record.reaction.map(|a| &a[..n]),
+        trusted: record.trusted.map(|t| &t[..n]),
     };
     check_finite(record.command)?;
     check_finite(record.position)?;
@@ -162,7 +185,7 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
         });
     }
     let ts = record.sample_period_s;
-    let cost = |t: f64, d: f64| servo_linear(&record, t, d).map(|(_, rss)| rss);
+    let cost = |t: f64, d: f64| servo_linear(&record, &keep, t, d).map(|(_, rss)| rss);
     // T from a tenth of a sample to the record's largest, log-spaced; d from 0 to 3 samples.
     let log_range = ((ts / 10.0).ln(), record.max_time_constant_s.max(ts).ln());
     let dead_range = (0.0, 3.0 * ts);
@@ -184,12 +207,15 @@ pub fn fit_servo(record: &ServoRecord) -> Result<(ServoFit, (f64, f64)), FitErro
     );
     t = t.exp();
     d = d.max(0.0);
-    let (theta, rss) = servo_linear(&record, t, d).ok_or(FitError::Degenerate)?;
+    let (theta, rss) = servo_linear(&record, &keep, t, d).ok_or(FitError::Degenerate)?;
     let residuals = |p: &[f64]| -> Vec<f64> {
         let basis = servo_basis(&record, p[0], p[1]);
         let model = combine(&basis, &p[2..]);
-        (0..n).map(|j| record.position[j] - model[j]).collect()
+        keep.iter()
+            .map(|&j| record.position[j] - model[j])
+            .collect()
     };
+    let n = keep.len();
     let mut params = vec![t, d];
     params.extend(&theta);
     let mut steps = vec![t * 1e-4, ts * 1e-4, theta[0].abs().max(1e-9) * 1e-4];
@@ -341,9 +367,15 @@ impl Lag {
 }
 
 /// The linear parameters (K, b, x0, v0) at (T, d), and the residual sum of squares.
-fn servo_linear(record: &ServoRecord, t: f64, d: f64) -> Option<(Vec<f64>, f64)> {
-    let basis = servo_basis(record, t, d);
-    least_squares(&basis, record.position)
+/// The linear parameters at `t`, `d` and their residual sum of squares, over the samples
+/// `keep`.
+fn servo_linear(record: &ServoRecord, keep: &[usize], t: f64, d: f64) -> Option<(Vec<f64>, f64)> {
+    let kept = |column: &[f64]| -> Vec<f64> { keep.iter().map(|&j| column[j]).collect() };
+    let basis: Vec<Vec<f64>> = servo_basis(record, t, d)
+        .iter()
+        .map(|column| kept(column))
+        .collect();
+    least_squares(&basis, &kept(record.position))
 }
 
 /// A damped swing record: the angle sampled every `sample_period_s`, or at `times_s`.
@@ -793,6 +825,7 @@ mod test {
         let (t, k, b, d) = (0.025, 0.8, 0.02, 0.01);
         let position = servo_record(t, k, b, d, &command, 10e-6, 2.0);
         let record = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,
@@ -820,6 +853,7 @@ mod test {
             .map(|x| -x)
             .collect();
         let record = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,
@@ -838,6 +872,7 @@ mod test {
         let command = pulses(100);
         let still = vec![0.25; 100];
         let record = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,
@@ -852,6 +887,7 @@ mod test {
         let flat = vec![0.1; 100];
         let moving: Vec<f64> = (0..100).map(|j| j as f64 * 1e-3).collect();
         let record = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,
@@ -861,6 +897,7 @@ mod test {
         };
         assert_eq!(fit_servo(&record).unwrap_err(), FitError::NoExcitation);
         let short = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,
@@ -872,12 +909,14 @@ mod test {
         let mut times: Vec<f64> = (0..100).map(|j| j as f64 * 0.01).collect();
         times[40] = times[39];
         let record = ServoRecord {
+            trusted: None,
             times_s: Some(&times),
             command: &command,
             ..short
         };
         assert_eq!(
             fit_servo(&ServoRecord {
+                trusted: None,
                 position: &moving,
                 ..record
             })
@@ -891,6 +930,7 @@ mod test {
         let mut bad = moving.clone();
         bad[7] = f64::NAN;
         let record = ServoRecord {
+            trusted: None,
             sample_period_s: 0.01,
             times_s: None,
             max_time_constant_s: 2.0,

@@ -40,6 +40,10 @@ struct Truth {
     /// Every this many cycles the SYNC misses its slot and comes a period later (a stall
     /// longer than a period: the controller skips the cycle); 0 for never.
     skip_every: u32,
+    /// Every this many cycles the encoders answer after the next SYNC (a stalled sensor
+    /// node): that cycle holds the values before, the next one takes the late answer as its
+    /// own; 0 for never.
+    late_answer_every: u32,
 }
 
 /// Run the experiment against `truth`; the record's analysis.
@@ -67,25 +71,45 @@ fn identify(truth: &Truth) -> super::analysis::Identified {
     let mut late = Noise(0xD1B5_4A32_D192_ED03);
     let mut lateness = || truth.sync_lateness_s * late.gaussian().abs();
     let (mut cycle, mut now) = (0u32, lateness());
+    let mut reported: Option<(f64, f64)> = None;
+    let mut late: Option<(f64, f64)> = None;
     loop {
         let [x, _, phi, _] = plant.state();
         let read = |si: f64, count: f64, sign: f64, n: f64| {
             ((sign * si / count + n).floor() + 0.5) * count
         };
-        let sample = Sample {
-            time_s: now,
-            position: read(
+        let answer = (
+            read(
                 x,
                 cart_count,
                 truth.position_sign,
                 truth.noise_counts * noise.gaussian(),
             ),
-            angle: read(
+            read(
                 phi,
                 angle_count,
                 truth.angle_sign,
                 truth.noise_counts * noise.gaussian(),
             ),
+        );
+        let late_now = truth.late_answer_every > 0
+            && cycle > 0
+            && cycle.is_multiple_of(truth.late_answer_every)
+            && reported.is_some();
+        let ((position, angle), fresh) = match (late_now, late.take()) {
+            (true, _) => {
+                late = Some(answer);
+                (reported.unwrap_or(answer), false)
+            }
+            (false, Some(before)) => (before, true),
+            (false, None) => (answer, true),
+        };
+        reported = Some((position, angle));
+        let sample = Sample {
+            time_s: now,
+            position,
+            angle,
+            fresh,
         };
         let command = match experiment.step(sample) {
             Step::Command(u) => u,
@@ -130,6 +154,7 @@ fn unlike_the_model() -> Truth {
         delay_samples: 1,
         sync_lateness_s: 0.0,
         skip_every: 0,
+        late_answer_every: 0,
     }
 }
 
@@ -182,6 +207,23 @@ fn both_signs_are_found_on_the_instants_of_a_guest_that_skips_every_third_cycle(
 }
 
 #[test]
+fn answers_a_cycle_late_weigh_nothing_in_the_fits() {
+    // One cycle in 15 without encoder answers, taken in the next cycle instead (what a guest
+    // whose sensor node stalls past a period shows). The rows of both cycles weigh nothing:
+    // with them, T 26.8 ms (+7 %).
+    let id = identify(&Truth {
+        late_answer_every: 15,
+        ..unlike_the_model()
+    });
+    let s = &id.servo;
+    assert!(within(s.time_constant_s.value, 0.025, 0.03), "{s:?}");
+    assert!(within(s.gain.value, 0.8, 0.03), "{s:?}");
+    assert!((s.dead_time_s.value - 0.01).abs() < 0.001, "{s:?}");
+    assert!(within(id.length_m.value, 0.30, 0.01), "{id:?}");
+    assert_eq!((id.position_sign, id.angle_sign), (-1.0, 1.0), "{id:?}");
+}
+
+#[test]
 fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model() {
     let truth = Truth {
         time_constant_s: 0.01,
@@ -195,6 +237,7 @@ fn a_reversed_pendulum_sensor_is_found_and_document_000s_cart_matches_its_model(
         delay_samples: 0,
         sync_lateness_s: 0.0,
         skip_every: 0,
+        late_answer_every: 0,
     };
     let id = identify(&truth);
     assert_eq!((id.position_sign, id.angle_sign), (1.0, -1.0), "{id:?}");
@@ -237,6 +280,7 @@ fn identify_rotary(
             time_s: experiment.rows().len() as f64 * ts,
             position: read(theta, arm_sign, noise_counts * noise.gaussian()),
             angle: read(alpha, 1.0, noise_counts * noise.gaussian()),
+            fresh: true,
         };
         let volts = match experiment.step(sample) {
             Step::Command(u) => u,

@@ -26,64 +26,60 @@ const SETTLE: Duration = Duration::from_secs(10);
 const ANGLE_LIMIT_DEG: f64 = 5.0;
 const FINAL_TOLERANCE_M: f64 = 0.005;
 
-vcan_test!(
-    three_rigs_as_three_controllers_all_balance,
-    |dir| {
-        let spec = RigSpec {
-            config: Some(format!(
-                "{}\n{STALL_TOLERANT}",
-                configs::steps(&[(STEP_M, UPRIGHT.as_secs_f64())])
-            )),
-            ..RigSpec::default()
-        };
-        let mut rig = Rig::new(dir, spec);
-        rig.start_rigs(RIGS);
-        let nodes: Vec<_> = (0..RIGS as u8).map(|k| rig.rig_nodes(k)).collect();
-        let log = rig.wait_all_balancing(&nodes);
-        // Each rig's reference starts when its own drive is enabled; the last rig's step ends last.
-        let t0: Vec<Duration> = nodes
-            .iter()
-            .map(|n| rig::enabled_at(&log, n).expect("operation enabled"))
-            .collect();
-        let end: Vec<Duration> = t0.iter().map(|&t| t + UPRIGHT + SETTLE).collect();
-        let last_end = end.iter().copied().max().expect("rigs");
-        let must_run: Vec<&str> = RIG_CONTROLLERS[..RIGS]
-            .iter()
-            .copied()
-            .chain([DRIVE, ENCODERS])
-            .collect();
-        rig.hold(last_end.saturating_sub(rig::wall_now()), &must_run);
-        let stopped_at = rig::wall_now();
-        let recording = rig.stop();
+vcan_test!(three_rigs_as_three_controllers_all_balance, |dir| {
+    let spec = RigSpec {
+        config: Some(format!(
+            "{}\n{STALL_TOLERANT}",
+            configs::steps(&[(STEP_M, UPRIGHT.as_secs_f64())])
+        )),
+        ..RigSpec::default()
+    };
+    let mut rig = Rig::new(dir, spec);
+    rig.start_rigs(RIGS);
+    let nodes: Vec<_> = (0..RIGS as u8).map(|k| rig.rig_nodes(k)).collect();
+    let log = rig.wait_all_balancing(&nodes);
+    // Each rig's reference starts when its own drive is enabled; the last rig's step ends last.
+    let t0: Vec<Duration> = nodes
+        .iter()
+        .map(|n| rig::enabled_at(&log, n).expect("operation enabled"))
+        .collect();
+    let end: Vec<Duration> = t0.iter().map(|&t| t + UPRIGHT + SETTLE).collect();
+    let last_end = end.iter().copied().max().expect("rigs");
+    let must_run: Vec<&str> = RIG_CONTROLLERS[..RIGS]
+        .iter()
+        .copied()
+        .chain([DRIVE, ENCODERS])
+        .collect();
+    rig.hold(last_end.saturating_sub(rig::wall_now()), &must_run);
+    let stopped_at = rig::wall_now();
+    let recording = rig.stop();
 
-        let mut figures = Vec::new();
-        for (k, n) in nodes.iter().enumerate() {
-            let tag = format!("rig {k}");
-            let states: Vec<_> = rig_truth(&recording.plant, k as u8)
-                .into_iter()
-                .filter(|t| t.time >= t0[k] && t.time < stopped_at)
-                .collect();
-            assert!(
-                states.len() >= 1000,
-                "[{tag}] only {} plant states (drive {}, plant-link ID {:#05x})",
-                states.len(),
-                n.drive,
-                0x010 + k
-            );
-            let start_m = states[0].cart_m();
-            let peak = assert_peak_angle(&tag, &states, t0[k], ANGLE_LIMIT_DEG);
-            let final_m =
-                assert_final_cart(&tag, &states, end[k], start_m + STEP_M, FINAL_TOLERANCE_M);
-            figures.push((k, n.drive, peak, (final_m - start_m - STEP_M) * 1e3));
-        }
-        for (k, drive, peak, error_mm) in figures {
-            eprintln!(
-                "[rigs] rig {k} (drive {drive}): peak |angle| {peak:.3}°, final cart error \
-             {error_mm:+.2} mm"
-            );
-        }
-        for name in &must_run {
-            assert_exit(&recording, name, 0);
-        }
+    let mut figures = Vec::new();
+    for (k, n) in nodes.iter().enumerate() {
+        let tag = format!("rig {k}");
+        let states: Vec<_> = rig_truth(&recording.plant, k as u8)
+            .into_iter()
+            .filter(|t| t.time >= t0[k] && t.time < stopped_at)
+            .collect();
+        assert!(
+            states.len() >= 1000,
+            "[{tag}] only {} plant states (drive {}, plant-link ID {:#05x})",
+            states.len(),
+            n.drive,
+            0x010 + k
+        );
+        let start_m = states[0].cart_m();
+        let peak = assert_peak_angle(&tag, &states, t0[k], ANGLE_LIMIT_DEG);
+        let final_m = assert_final_cart(&tag, &states, end[k], start_m + STEP_M, FINAL_TOLERANCE_M);
+        figures.push((k, n.drive, peak, (final_m - start_m - STEP_M) * 1e3));
     }
-);
+    for (k, drive, peak, error_mm) in figures {
+        eprintln!(
+            "[rigs] rig {k} (drive {drive}): peak |angle| {peak:.3}°, final cart error \
+             {error_mm:+.2} mm"
+        );
+    }
+    for name in &must_run {
+        assert_exit(&recording, name, 0);
+    }
+});
