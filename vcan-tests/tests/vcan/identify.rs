@@ -4,17 +4,23 @@
 //! balances the same emulators and follows document 000's 0.1 m step.
 //!
 //! Nothing here is judged on timing: the VM wakes programs late by milliseconds, and the run
-//! is judged on where the cart ends. The fits take the record at the instants it was sampled
-//! (each cycle's SYNC), so late and skipped cycles do not bend the time axis. The encoder
-//! emulator samples the drive emulator's states at the instants they were true (the plant
-//! link stamps them), and waits up to a quarter of the period for the states a stalled drive
-//! still owes its SYNC: with the states placed at their receipt instead, a guest whose drive
-//! emulator published up to 350 ms late gave T 40–54 ms; with them, the samples are within
-//! 64 µm of the truth at p90 (4.4 mm before). What is left is the controller's side: in such
-//! a guest one SYNC in fifteen gets no encoder answer within its cycle (its SYNCs come 4 to
-//! 17 ms apart), the answer is taken in the next cycle, and until the encoder catches up every
-//! sample stands one SYNC later than it was taken. A CiA 406 TPDO carries no SYNC counter, so
-//! the record cannot tell; the servo fit reads it as lag (T 18.6 and 24.2 ms in two runs).
+//! is judged on where the cart ends. What the guest does to the record, and what keeps it out
+//! of the fits:
+//! - SYNCs late and skipped: the fits take the record at the instants it was sampled (each
+//!   cycle's SYNC), so they do not bend the time axis.
+//! - A drive emulator that runs behind (its plant states up to 350 ms late in a slow guest):
+//!   the plant link stamps each state with the instant it was true, and the encoder emulator
+//!   waits up to a quarter of the period for the states its SYNC is still owed. Before, with
+//!   the states placed at their receipt, T came out 40–54 ms; the samples are now within
+//!   64 µm of the truth at p90 (4.4 mm before).
+//! - An encoder answer after the next SYNC (one SYNC in fifteen in a slow guest, whose SYNCs
+//!   came 4 to 17 ms apart): that cycle holds the value before, the next one takes the late
+//!   answer as its own, and a CiA 406 TPDO carries no SYNC counter to tell. Both rows weigh
+//!   nothing in the fits; with them T came out 18.6 and 24.2 ms.
+//!
+//! Three runs after all three: T 24.46, 23.72 and 24.88 ms (−2.2, −5.1, −0.5 %), dead time
+//! 9.8–10.7 ms, K 0.7995–0.8001, demand offset 20.00–20.01 mm/s, l 0.29999–0.30005 m, both
+//! signs right every time.
 
 use std::time::Duration;
 
@@ -138,11 +144,11 @@ vcan_test!(
             eprintln!("[identify] {what}: identified {got:.5}, truth {want:.5}");
         }
         let relative = |got: f64, want: f64| ((got - want) / want).abs();
-        // Inside the software-emulated VM an encoder answer that crosses into the next cycle
-        // is taken as a held value at the next SYNC (the module's note): there T is checked for
-        // gross errors only (50 %); elsewhere it gets the 5 % the other values get everywhere.
+        // Inside the software-emulated VM T came out 0.5–5.1 % short in three runs (the
+        // module's note): there it gets 10 %; elsewhere the 5 % the other values get
+        // everywhere.
         let t_tolerance = if std::env::var_os(vcan_tests::env::IN_VM_VAR).is_some() {
-            0.5
+            0.1
         } else {
             0.05
         };
