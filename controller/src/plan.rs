@@ -12,7 +12,7 @@ use protocol::cia402::ModeOfOperation;
 use protocol::od::Index;
 use rig::{DriveMode, PlantKind};
 
-use crate::control::estimator::{Estimator, FiniteDifference, Kalman, Layout};
+use crate::control::estimator::{Bias, Estimator, FiniteDifference, Kalman, Layout};
 use crate::control::law::{Gains, Law, Predictive};
 
 /// Everything the loop needs that follows from the configuration.
@@ -224,13 +224,28 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
             // state so that the filter never stops listening.
             let qn = &discrete.g * discrete.g.transpose() * PROCESS_NOISE_U2
                 + DMatrix::identity(n, n) * 1e-12;
-            let k = design::kalman_discrete(&discrete.f, None, &discrete.c, &qn, &rn)?;
-            Estimator::Kalman(Kalman::new(
-                discrete.f.clone(),
-                discrete.g.clone(),
-                discrete.c.clone(),
-                k.m,
-            ))
+            // The pendulum encoder's reading of a still, upright pendulum is off by up to half
+            // a count, and a constant tilt the law would hold the arm (cart) off its reference
+            // against: a bias state takes it (see `Kalman::design`).
+            let drift = c.angle_bias_counts.unwrap_or(match config.plant.kind {
+                PlantKind::Cart => 0.0,
+                PlantKind::Rotary => ROTARY_ANGLE_BIAS_COUNTS,
+            });
+            let bias = [
+                None,
+                (drift > 0.0).then_some(Bias {
+                    unit: res[1],
+                    variance_per_sample: drift * drift,
+                }),
+            ];
+            Estimator::Kalman(Kalman::design(
+                &discrete.f,
+                &discrete.g,
+                &discrete.c,
+                &qn,
+                &rn,
+                &bias,
+            )?)
         }
     };
     let scaling = &config.catalogue.scaling;
@@ -270,6 +285,10 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
 
 /// Variance of the command disturbance the Kalman filter assumes, in (volt-equivalent)².
 const PROCESS_NOISE_U2: f64 = 0.05 * 0.05;
+
+/// The rotary plant's default `controller.angle_bias_counts`: without a bias state its arm
+/// rests up to k_α/k_θ · ½ count = 18.2 · 0.77 mrad = 14 mrad off its reference.
+const ROTARY_ANGLE_BIAS_COUNTS: f64 = 0.3;
 
 fn clamp_i32(v: i64) -> i32 {
     v.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32

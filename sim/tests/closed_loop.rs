@@ -138,6 +138,50 @@ fn rotary_plant_balances_with_the_project_dlqr_and_the_documents_k() {
     }
 }
 
+/// RMS true arm error over the last 5 s and the 2 % settling time of the rotary plant's 0.5 rad
+/// arm step (at 3 s, from 3°, 15 s) with `estimator`.
+fn rotary_arm_step(estimator: rig::Estimator) -> (f64, Option<f64>) {
+    let c = config(|c| {
+        c.plant.kind = rig::PlantKind::Rotary;
+        c.controller.estimator = estimator;
+        c.scenario.steps = vec![rig::Step {
+            value: 0.5,
+            at_s: 3.0,
+        }];
+        c.scenario.duration_s = 15.0;
+        c.scenario.initial_angle_deg = 3.0;
+    });
+    let out = run(&c, SimOptions::default());
+    assert_eq!(out.stop, StopCause::Requested, "{estimator:?}");
+    let states = truth(&out);
+    let end = states.last().map_or(0.0, |s| s.0);
+    let late: Vec<f64> = states
+        .iter()
+        .filter(|s| s.0 > end - 5.0)
+        .map(|s| s.1 - 0.5)
+        .collect();
+    let rms = (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64).sqrt();
+    (rms, out.summary.settling_time_s)
+}
+
+#[test]
+fn the_kalman_filter_holds_the_rotary_arm_as_close_as_finite_differences() {
+    // A still pendulum reads up to half a count off upright; without the filter's bias state
+    // the arm rested 14 mrad off (19 mrad RMS) and never entered the 2 % band.
+    let (kalman_rms, kalman_settling) = rotary_arm_step(rig::Estimator::Kalman);
+    let (fd_rms, fd_settling) = rotary_arm_step(rig::Estimator::FiniteDifference);
+    let fd_settling = fd_settling.expect("finite differences settle");
+    let kalman_settling = kalman_settling.expect("the Kalman filter's arm settles");
+    assert!(
+        kalman_rms <= fd_rms,
+        "RMS arm error: Kalman {kalman_rms} rad, finite differences {fd_rms} rad"
+    );
+    assert!(
+        kalman_settling <= fd_settling,
+        "2 % settling: Kalman {kalman_settling} s, finite differences {fd_settling} s"
+    );
+}
+
 #[test]
 fn integral_action_removes_the_offset_of_a_servo_bias_and_gain_error() {
     let biased = |integral| {

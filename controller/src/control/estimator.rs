@@ -33,13 +33,18 @@ impl Layout {
 /// A steady-state Kalman filter in current-estimate form.
 ///
 /// Predict with the discrete model, then correct with the innovation:
-/// `x̄ = F·x̂ + G·u`, `x̂ = x̄ + M·(y − C·x̄)`.
+/// `x̄ = F·x̂ + G·u`, `x̂ = x̄ + M·(y − C·x̄)`. The filter's state may extend the plant's with
+/// states the law never sees (a measurement bias, see [`Kalman::with_output_bias`]): the
+/// estimate it publishes is the plant's states, the first ones of its own.
 #[derive(Debug, Clone)]
 pub struct Kalman {
     f: DMatrix<f64>,
     g: DMatrix<f64>,
     c: DMatrix<f64>,
     m: DMatrix<f64>,
+    /// The filter's own state: the plant's states, then any bias states.
+    state: DVector<f64>,
+    /// The plant's states of `state`: what the filter publishes.
     estimate: DVector<f64>,
     started: bool,
     /// Workspace of `update`, so that a sample allocates nothing: x̄, C·x̄, y − C·x̄, M·(y − C·x̄).
@@ -49,16 +54,39 @@ pub struct Kalman {
     correction: DVector<f64>,
 }
 
+/// A constant bias on one measured output, estimated by the Kalman filter as a random walk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bias {
+    /// The output's change per unit of the bias state (e.g. one encoder count, so that the
+    /// state is in counts and its variance well scaled).
+    pub unit: f64,
+    /// Variance of the bias's change per sample, in its units².
+    pub variance_per_sample: f64,
+}
+
 impl Kalman {
     /// A filter from the discrete model (F, G, C) and the filter gain M (n × p).
     pub fn new(f: DMatrix<f64>, g: DMatrix<f64>, c: DMatrix<f64>, m: DMatrix<f64>) -> Self {
+        let n = f.nrows();
+        Self::over(f, g, c, m, n)
+    }
+
+    /// A filter whose first `plant_states` states are the plant's (the rest are not published).
+    fn over(
+        f: DMatrix<f64>,
+        g: DMatrix<f64>,
+        c: DMatrix<f64>,
+        m: DMatrix<f64>,
+        plant_states: usize,
+    ) -> Self {
         let (n, p) = (f.nrows(), c.nrows());
         Kalman {
             f,
             g,
             c,
             m,
-            estimate: DVector::zeros(n),
+            state: DVector::zeros(n),
+            estimate: DVector::zeros(plant_states),
             started: false,
             predicted: DVector::zeros(n),
             measured: DVector::zeros(p),
@@ -67,18 +95,72 @@ impl Kalman {
         }
     }
 
+    /// The steady-state filter of the discrete plant (F, G, C) with process noise covariance
+    /// `qn` (n × n) and measurement noise covariance `rn` (p × p), and a constant bias state
+    /// on every output that `biases` (one entry per output) gives one.
+    ///
+    /// A bias explains what the plant cannot: an encoder that reads a constant tilt of an
+    /// unstable pendulum (the true one must average upright, or the arm would accelerate away)
+    /// is read as offset, not as a tilt the law must hold the arm off its reference against.
+    ///
+    /// # Errors
+    /// The design's (an undetectable unstable mode, covariances not positive), and not one
+    /// entry of `biases` per output.
+    pub fn design(
+        f: &DMatrix<f64>,
+        g: &DMatrix<f64>,
+        c: &DMatrix<f64>,
+        qn: &DMatrix<f64>,
+        rn: &DMatrix<f64>,
+        biases: &[Option<Bias>],
+    ) -> Result<Self, design::DesignError> {
+        let (n, p) = (f.nrows(), c.nrows());
+        if biases.len() != p {
+            return Err(design::DesignError::Dimension {
+                what: "output biases".to_string(),
+                expected_rows: p,
+                expected_cols: 1,
+                rows: biases.len(),
+                cols: 1,
+            });
+        }
+        let biased: Vec<(usize, Bias)> = biases
+            .iter()
+            .enumerate()
+            .filter_map(|(i, b)| b.map(|b| (i, b)))
+            .collect();
+        let size = n + biased.len();
+        let mut fa = DMatrix::identity(size, size);
+        fa.view_mut((0, 0), (n, n)).copy_from(f);
+        let mut ga = DMatrix::zeros(size, g.ncols());
+        ga.view_mut((0, 0), (n, g.ncols())).copy_from(g);
+        let mut ca = DMatrix::zeros(p, size);
+        ca.view_mut((0, 0), (p, n)).copy_from(c);
+        let mut qa = DMatrix::zeros(size, size);
+        qa.view_mut((0, 0), (n, n)).copy_from(qn);
+        for (i, &(output, bias)) in biased.iter().enumerate() {
+            ca[(output, n + i)] = bias.unit;
+            qa[(n + i, n + i)] = bias.variance_per_sample;
+        }
+        let k = design::kalman_discrete(&fa, None, &ca, &qa, rn)?;
+        Ok(Self::over(fa, ga, ca, k.m, n))
+    }
+
     /// Fold in the measurement `y` of this sample; `u_previous` is the command that acted on
     /// the plant since the previous sample.
     pub fn update(&mut self, y: &[f64], u_previous: f64) -> &DVector<f64> {
+        let n = self.estimate.len();
         if !self.started {
-            // Start from the first measurement with zero rates: the pendulum is at rest.
+            // Start from the first measurement with zero rates and no bias: at rest.
             let y = DVector::from_column_slice(y);
-            self.estimate = &self.c.transpose() * &y;
+            self.state = self.c.transpose() * &y;
+            self.state.rows_mut(n, self.state.len() - n).fill(0.0);
             self.started = true;
+            self.estimate.copy_from(&self.state.rows(0, n));
             return &self.estimate;
         }
         // x̄ = F·x̂ + G·u
-        self.predicted.gemv(1.0, &self.f, &self.estimate, 0.0);
+        self.predicted.gemv(1.0, &self.f, &self.state, 0.0);
         for (x, g) in self.predicted.iter_mut().zip(self.g.iter()) {
             *x += g * u_previous;
         }
@@ -89,25 +171,34 @@ impl Kalman {
         }
         self.correction.gemv(1.0, &self.m, &self.innovation, 0.0);
         for ((x, p), c) in self
-            .estimate
+            .state
             .iter_mut()
             .zip(self.predicted.iter())
             .zip(self.correction.iter())
         {
             *x = p + c;
         }
+        self.estimate.copy_from(&self.state.rows(0, n));
         &self.estimate
     }
 
-    /// Continue from `estimate` (e.g. when another estimator handed over).
+    /// Continue from the plant state `estimate` (e.g. when another estimator handed over);
+    /// the bias states keep their values.
     pub fn set_estimate(&mut self, estimate: &DVector<f64>) {
-        self.estimate = estimate.clone();
+        let n = self.estimate.len();
+        self.state.rows_mut(0, n).copy_from(estimate);
+        self.estimate.copy_from(estimate);
         self.started = true;
     }
 
-    /// The current estimate.
+    /// The current estimate of the plant's states.
     pub fn estimate(&self) -> &DVector<f64> {
         &self.estimate
+    }
+
+    /// The current estimate of the bias states, in their units (empty without any).
+    pub fn biases(&self) -> &[f64] {
+        &self.state.as_slice()[self.estimate.len()..]
     }
 }
 
@@ -196,6 +287,46 @@ mod test {
         k.update(&[1.0, 2.0], 0.0);
         let x = k.update(&[3.0, -1.0], 0.0);
         assert_eq!(x.as_slice(), &[3.0, -1.0]);
+    }
+
+    #[test]
+    fn a_constant_reading_the_model_cannot_hold_is_taken_as_bias() {
+        // x⁺ = 0.5·x decays: a reading that stays at 1 can only be an offset of the sensor.
+        let f = DMatrix::from_element(1, 1, 0.5);
+        let g = DMatrix::zeros(1, 1);
+        let c = DMatrix::from_element(1, 1, 1.0);
+        let q = DMatrix::from_element(1, 1, 1e-4);
+        let r = DMatrix::from_element(1, 1, 1e-2);
+        let bias = Bias {
+            unit: 0.5,
+            variance_per_sample: 1e-3,
+        };
+        let mut k = Kalman::design(&f, &g, &c, &q, &r, &[Some(bias)]).unwrap();
+        for _ in 0..2000 {
+            k.update(&[1.0], 0.0);
+        }
+        assert_eq!(k.estimate().len(), 1);
+        assert!(k.estimate()[0].abs() < 1e-9, "{}", k.estimate()[0]);
+        // In units of 0.5: a bias of 2 units reads as 1.
+        assert!((k.biases()[0] - 2.0).abs() < 1e-9, "{:?}", k.biases());
+        let mut plain = Kalman::design(&f, &g, &c, &q, &r, &[None]).unwrap();
+        for _ in 0..2000 {
+            plain.update(&[1.0], 0.0);
+        }
+        // Without one the filter settles where prediction and correction balance, off zero.
+        assert!(plain.biases().is_empty());
+        assert!(plain.estimate()[0] > 0.01, "{}", plain.estimate()[0]);
+    }
+
+    #[test]
+    fn a_bias_per_output_or_none() {
+        let one = DMatrix::from_element(1, 1, 1.0);
+        let err = Kalman::design(&one, &one, &one, &one, &one, &[]).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("output biases must be 1×1, got 0×1"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -572,6 +572,10 @@ pub struct ControllerConfig {
     pub gain: Vec<f64>,
     /// State estimator.
     pub estimator: Estimator,
+    /// The Kalman filter's bias state on the pendulum encoder: standard deviation of its change
+    /// per sample, in counts (0: no bias state; absent: the plant's default, none on the cart,
+    /// 0.3 on the rotary plant).
+    pub angle_bias_counts: Option<f64>,
     /// Balancing law.
     pub law: Law,
     /// The model predictive law's horizon, budget and constraints.
@@ -613,6 +617,7 @@ impl Default for ControllerConfig {
             r: 1.0,
             gain: Vec::new(),
             estimator: Estimator::Kalman,
+            angle_bias_counts: None,
             law: Law::Lqr,
             mpc: MpcConfig::default(),
             integral: false,
@@ -1119,6 +1124,12 @@ impl Config {
             "controller.velocity_bias_m_s = {}: must be finite, and 0 unless plant.kind = \"cart\"",
             self.controller.velocity_bias_m_s
         );
+        if let Some(v) = self.controller.angle_bias_counts {
+            ensure!(
+                v.is_finite() && v >= 0.0,
+                "controller.angle_bias_counts = {v}: must be a finite number >= 0 counts"
+            );
+        }
         self.validate_mpc()?;
         let i = &self.identify;
         for (name, v) in [
