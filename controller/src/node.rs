@@ -6,6 +6,10 @@
 //! the master ends the run. Every decision is the master's; this is the only part of the
 //! controller that reads tokio time. After a stall (a frame that waited longer than
 //! [`STALL`]) it hands over every frame that is ready before the master's timers run.
+//!
+//! With a predictive law it also times, on the wall clock, each call of the master that
+//! computed a cycle with the law (the law and the rest of that call: what the cycle's
+//! deadline sees), and puts the times into the report's MPC counts.
 
 use std::future::Future;
 use std::pin::pin;
@@ -16,10 +20,11 @@ use bus::{Bus, Frame};
 use tokio::time::{Instant, sleep_until};
 use tracing::{Level, debug, error, info, trace, warn};
 
+use crate::control::law::MpcMark;
 use crate::master::{Action, Master, filters};
 pub use crate::master::{MasterError, Report, RunOptions};
 use crate::plan::Plan;
-use crate::telemetry::Recorder;
+use crate::telemetry::{ComputeTally, Recorder};
 
 /// Boot the rig on `bus` and run the loop until a stop; `shutdown` requests a clean stop.
 ///
@@ -36,6 +41,16 @@ pub async fn run<B: Bus>(
     shutdown: impl Future<Output = ()>,
 ) -> Result<Report, MasterError> {
     let started = Instant::now();
+    // Budget: half the sample period.
+    let budget_us = (config.timing.sample_period_s * 0.5e6).round() as u64;
+    let mut shell = Shell {
+        recorder,
+        started,
+        compute: plan
+            .predictive
+            .is_some()
+            .then(|| ComputeTally::new(budget_us)),
+    };
     let bus_error = |bus: &B, source| MasterError::Bus {
         iface: bus.name().to_string(),
         source,
@@ -77,9 +92,9 @@ pub async fn run<B: Bus>(
         // same turn of its driver, so a stall ends with a frame.)
         let end = match event {
             Event::Frame(r) if bus.now().saturating_since(r.timestamp) > STALL => {
-                catch_up(&mut bus, &mut master, recorder, started, r).await
+                catch_up(&mut bus, &mut master, &mut shell, r).await
             }
-            event => step(&mut bus, &mut master, recorder, started, event).await,
+            event => step(&mut bus, &mut master, &mut shell, event).await,
         };
         if let Some(result) = end {
             return result;
@@ -91,6 +106,14 @@ pub async fn run<B: Bus>(
 /// 1 ms timer resolution, so that in virtual time, where frames are read as they arrive, every
 /// frame is handled as it comes.
 const STALL: Duration = Duration::from_millis(2);
+
+/// What the shell keeps across events: where rows go, the start, the law's compute times.
+struct Shell<'a> {
+    recorder: &'a mut Recorder,
+    started: Instant,
+    /// The wall-clock time of the cycles that ran a predictive law (None: the law is the LQR).
+    compute: Option<ComputeTally>,
+}
 
 /// What woke the shell, or what it hands the master.
 enum Event {
@@ -107,8 +130,7 @@ enum Event {
 async fn catch_up<B: Bus>(
     bus: &mut B,
     master: &mut Master<Frame>,
-    recorder: &mut Recorder,
-    started: Instant,
+    shell: &mut Shell<'_>,
     first: bus::Received,
 ) -> Option<Result<Report, MasterError>> {
     let mut next = Some(Ok(first));
@@ -117,12 +139,12 @@ async fn catch_up<B: Bus>(
             Ok(r) => Event::FrameOnly(r),
             Err(e) => Event::RecvFailed(e),
         };
-        if let Some(end) = step(bus, master, recorder, started, event).await {
+        if let Some(end) = step(bus, master, shell, event).await {
             return Some(end);
         }
         next = bus.recv_if_ready().await;
     }
-    step(bus, master, recorder, started, Event::Timer).await
+    step(bus, master, shell, Event::Timer).await
 }
 
 /// Hand `event` to the master and perform what it answers; the run's result once the master
@@ -130,11 +152,13 @@ async fn catch_up<B: Bus>(
 async fn step<B: Bus>(
     bus: &mut B,
     master: &mut Master<Frame>,
-    recorder: &mut Recorder,
-    started: Instant,
+    shell: &mut Shell<'_>,
     event: Event,
 ) -> Option<Result<Report, MasterError>> {
+    let started = shell.started;
     let since_start = || Instant::now().saturating_duration_since(started);
+    // The wall clock (not tokio's, which stands still in virtual time) around the master's call.
+    let began = shell.compute.is_some().then(std::time::Instant::now);
     let mut actions = match event {
         Event::Shutdown => master.request_stop(since_start()),
         Event::Frame(r) => master.handle(since_start(), &r.frame),
@@ -142,6 +166,15 @@ async fn step<B: Bus>(
         Event::RecvFailed(e) => master.recv_failed(since_start(), e),
         Event::Timer => master.poll(since_start()),
     };
+    if let (Some(began), Some(tally)) = (began, shell.compute.as_mut()) {
+        let elapsed_us = began.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
+        let ran_law = actions.as_slice().iter().any(
+            |a| matches!(a, Action::Record(row) if row.mpc.is_some_and(|m| m != MpcMark::Idle)),
+        );
+        if ran_law {
+            tally.add(elapsed_us);
+        }
+    }
     loop {
         let mut failed = None;
         for action in actions {
@@ -151,9 +184,16 @@ async fn step<B: Bus>(
                         failed.get_or_insert(e);
                     }
                 }
-                Action::Record(row) => recorder.record(row),
+                Action::Record(row) => shell.recorder.record(row),
                 Action::Log(level, line) => log(level, &line),
-                Action::End(result) => return Some(result),
+                Action::End(mut result) => {
+                    if let (Ok(report), Some(tally)) = (&mut result, &shell.compute) {
+                        if let Some(counts) = report.mpc.as_mut() {
+                            counts.compute = tally.times();
+                        }
+                    }
+                    return Some(result);
+                }
             }
         }
         match failed {

@@ -94,6 +94,9 @@ pub struct MpcCounts {
     pub iterations_p50: u32,
     pub iterations_p99: u32,
     pub iterations_max: u32,
+    /// Wall-clock time of the cycles that ran the law, as the node's shell measured it (None:
+    /// not measured, e.g. counts from rows alone).
+    pub compute: Option<ComputeTimes>,
 }
 
 impl MpcCounts {
@@ -140,26 +143,103 @@ impl MpcTally {
     /// no row of a predictive law).
     pub fn counts(&self) -> Option<MpcCounts> {
         let mut counts = self.counts.clone()?;
-        let total: u64 = self.iterations.iter().sum();
-        // The sorted list's element at round((n − 1)·q).
-        let at = |q: f64| {
-            if total == 0 {
-                return 0;
-            }
-            let index = ((total as f64 - 1.0) * q).round() as u64;
-            let mut seen = 0;
-            for (i, &n) in self.iterations.iter().enumerate() {
-                seen += n;
-                if seen > index {
-                    return i as u32;
-                }
-            }
-            0
-        };
-        counts.iterations_p50 = at(0.5);
-        counts.iterations_p99 = at(0.99);
+        counts.iterations_p50 = histogram_quantile(&self.iterations, 0.5) as u32;
+        counts.iterations_p99 = histogram_quantile(&self.iterations, 0.99) as u32;
         counts.iterations_max = self.iterations.iter().rposition(|&n| n > 0).unwrap_or(0) as u32;
         Some(counts)
+    }
+}
+
+/// The element at round((n − 1)·q) of the sorted values a histogram counts (`counts[v]` of
+/// value v); 0 for an empty one.
+fn histogram_quantile(counts: &[u64], q: f64) -> usize {
+    let total: u64 = counts.iter().sum();
+    if total == 0 {
+        return 0;
+    }
+    let index = ((total as f64 - 1.0) * q).round() as u64;
+    let mut seen = 0;
+    for (value, &n) in counts.iter().enumerate() {
+        seen += n;
+        if seen > index {
+            return value;
+        }
+    }
+    0
+}
+
+/// Wall-clock time per cycle of the predictive law's cycles, against the compute budget.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct ComputeTimes {
+    /// Cycles timed.
+    pub cycles: u64,
+    /// Median, 99th percentile and largest, in µs.
+    pub p50_us: u64,
+    pub p99_us: u64,
+    pub max_us: u64,
+    /// Half the sample period, in µs.
+    pub budget_us: u64,
+    /// Cycles over the budget.
+    pub over_budget: u64,
+}
+
+impl std::fmt::Display for ComputeTimes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "solve time per cycle (wall clock, {} cycles) p50 {} µs, p99 {} µs, max {} µs; \
+             budget {} µs (half Ts), {} over",
+            self.cycles, self.p50_us, self.p99_us, self.max_us, self.budget_us, self.over_budget
+        )
+    }
+}
+
+/// [`ComputeTimes`] gathered a cycle at a time: a histogram of whole microseconds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ComputeTally {
+    /// Cycles per whole µs, up to [`ComputeTally::RANGE_US`] (longer ones in the last).
+    micros: Vec<u64>,
+    largest_us: u64,
+    over_budget: u64,
+    budget_us: u64,
+}
+
+impl ComputeTally {
+    /// Longest time the histogram resolves, in µs (the largest is kept exactly).
+    pub const RANGE_US: u64 = 1_000_000;
+
+    /// A tally against the budget `budget_us`.
+    pub fn new(budget_us: u64) -> Self {
+        ComputeTally {
+            budget_us,
+            ..ComputeTally::default()
+        }
+    }
+
+    /// Count one cycle that took `elapsed_us`.
+    pub fn add(&mut self, elapsed_us: u64) {
+        let bucket = elapsed_us.min(Self::RANGE_US) as usize;
+        if self.micros.len() <= bucket {
+            self.micros.resize(bucket + 1, 0);
+        }
+        self.micros[bucket] += 1;
+        self.largest_us = self.largest_us.max(elapsed_us);
+        if elapsed_us > self.budget_us {
+            self.over_budget += 1;
+        }
+    }
+
+    /// The times so far (None: no cycle timed).
+    pub fn times(&self) -> Option<ComputeTimes> {
+        let cycles: u64 = self.micros.iter().sum();
+        (cycles > 0).then(|| ComputeTimes {
+            cycles,
+            p50_us: histogram_quantile(&self.micros, 0.5) as u64,
+            p99_us: histogram_quantile(&self.micros, 0.99) as u64,
+            max_us: self.largest_us,
+            budget_us: self.budget_us,
+            over_budget: self.over_budget,
+        })
     }
 }
 
@@ -176,7 +256,11 @@ impl std::fmt::Display for MpcCounts {
             self.iterations_p50,
             self.iterations_p99,
             self.iterations_max
-        )
+        )?;
+        if let Some(times) = &self.compute {
+            write!(f, "; {times}")?;
+        }
+        Ok(())
     }
 }
 
@@ -270,6 +354,30 @@ pub fn write_csv<W: Write>(mut out: W, state_names: &[String], rows: &[Row]) -> 
 
 #[cfg(test)]
 mod test {
+
+    #[test]
+    fn compute_times_are_the_sorted_quantiles_in_whole_microseconds() {
+        let mut tally = ComputeTally::new(50);
+        assert_eq!(tally.times(), None);
+        // 1..=100 µs scrambled, and one beyond the histogram's range.
+        for k in 0..100u64 {
+            tally.add((k * 37) % 100 + 1);
+        }
+        tally.add(ComputeTally::RANGE_US + 7);
+        let t = tally.times().unwrap();
+        // 101 values at round(100·q): the 51st and the 100th; the largest exactly.
+        assert_eq!(
+            (t.cycles, t.p50_us, t.p99_us, t.max_us),
+            (101, 51, 100, ComputeTally::RANGE_US + 7)
+        );
+        // 51..=100 and the long one are over 50 µs.
+        assert_eq!((t.budget_us, t.over_budget), (50, 51));
+        assert_eq!(
+            t.to_string(),
+            "solve time per cycle (wall clock, 101 cycles) p50 51 µs, p99 100 µs, \
+             max 1000007 µs; budget 50 µs (half Ts), 51 over"
+        );
+    }
 
     #[test]
     fn the_tally_counts_each_outcome_and_takes_the_sorted_iterations_quantiles() {

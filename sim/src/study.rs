@@ -791,75 +791,12 @@ pub struct Trial {
     pub max_abs_position: f64,
     /// Peak |u| over the run.
     pub max_abs_u: f64,
-    /// Wall-clock time of the predictive law per cycle (None: the law is the LQR).
-    pub solve_times: Option<SolveTimes>,
+    /// Wall-clock time of the predictive law's cycles, as the controller's shell measured
+    /// them (None: the law is the LQR).
+    pub solve_times: Option<controller::telemetry::ComputeTimes>,
     /// The run's true trajectory, for the plot.
     #[serde(skip)]
     pub trajectory: Vec<TruePoint>,
-}
-
-/// Wall-clock time the law took per balancing cycle, replayed on this machine.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SolveTimes {
-    /// Cycles timed.
-    pub cycles: usize,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    pub max_us: f64,
-    /// Half the sample period, the compute budget, in µs.
-    pub budget_us: f64,
-}
-
-impl std::fmt::Display for SolveTimes {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "solve time per cycle (wall clock, {} cycles) p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
-             budget {:.0} µs",
-            self.cycles, self.p50_us, self.p99_us, self.max_us, self.budget_us
-        )
-    }
-}
-
-/// The wall-clock time of the predictive law of `outcome`'s plan on each balancing cycle of
-/// the run: a fresh law is fed the run's estimates and references in order, so it solves the
-/// programs the run solved (None: the law is not predictive, or no cycle balanced). The law
-/// itself never reads a clock; this harness times each call.
-pub fn solve_times(outcome: &SimOutcome) -> Option<SolveTimes> {
-    let plan = &outcome.plan;
-    let mut law = plan.law();
-    if !law.is_predictive() {
-        return None;
-    }
-    let n = plan.state_names.len();
-    let mut reference = DVector::zeros(n);
-    let mut x = DVector::zeros(n);
-    let mut micros = Vec::new();
-    for r in outcome
-        .rows
-        .iter()
-        .filter(|r| r.phase == Phase::Balancing && r.estimate.len() == n)
-    {
-        x.copy_from_slice(&r.estimate);
-        x[plan.angle_index] = controller::control::swing_up::wrap_angle(x[plan.angle_index]);
-        reference[plan.position_index] = r.reference;
-        let start = std::time::Instant::now();
-        let out = law.compute(&x, &reference);
-        micros.push(start.elapsed().as_secs_f64() * 1e6);
-        std::hint::black_box(out);
-    }
-    if micros.is_empty() {
-        return None;
-    }
-    micros.sort_by(f64::total_cmp);
-    let at = |q: f64| micros[((micros.len() - 1) as f64 * q).round() as usize];
-    Some(SolveTimes {
-        cycles: micros.len(),
-        p50_us: at(0.5),
-        p99_us: at(0.99),
-        max_us: at(1.0),
-        budget_us: 0.5 * plan.sample_period_s * 1e6,
-    })
 }
 
 /// The edge of the region found by bisection: the largest value that recovered and the
@@ -962,7 +899,7 @@ pub fn judge(outcome: &SimOutcome, value: f64, within_deg: f64, window_s: f64) -
         final_max_angle_deg,
         max_abs_position,
         max_abs_u: outcome.summary.max_abs_u,
-        solve_times: solve_times(outcome),
+        solve_times: outcome.mpc.as_ref().and_then(|m| m.compute),
         trajectory: points,
     }
 }

@@ -658,8 +658,20 @@ fn mpc_balances_the_step_with_a_failure_every_third_cycle_on_the_lqr_fallback() 
     let out = run(&c, SimOptions::default());
     assert_eq!(out.stop, StopCause::Requested, "{}", out.stop);
     let counts = controller::telemetry::MpcCounts::of(&out.rows).expect("an MPC run");
-    // The controller's own count (its report, as `controller run` prints it) is the rows'.
-    assert_eq!(out.mpc.as_ref(), Some(&counts));
+    // The controller's own count (its report, as `controller run` prints it) is the rows',
+    // with the wall-clock time of each cycle that ran the law, timed once by the node's shell.
+    let mut reported = out.mpc.clone().expect("the report's counts");
+    let times = reported
+        .compute
+        .take()
+        .expect("the shell timed the law's cycles");
+    assert_eq!(reported, counts);
+    assert_eq!(times.cycles, counts.cycles as u64, "{times:?}");
+    assert!(
+        times.p50_us <= times.p99_us && times.p99_us <= times.max_us,
+        "{times:?}"
+    );
+    assert_eq!(times.budget_us, 5000);
     assert!(counts.cycles >= 990, "{counts:?}");
     assert_eq!(counts.failed, counts.cycles / 3, "{counts:?}");
     assert_eq!(counts.solved + counts.failed, counts.cycles, "{counts:?}");

@@ -105,8 +105,9 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         );
         if let Some(m) = &report.mpc {
             eprintln!(
-                "controller: mpc: {} cycles, {} solved, {} capped, {} failed (the LQR command in the capped and failed ones); iterations p50 {} p99 {} max {}",
-                m.cycles, m.solved, m.capped, m.failed, m.iterations_p50, m.iterations_p99, m.iterations_max
+                "controller: mpc: {} cycles, {} solved, {} capped, {} failed (the LQR command in the capped and failed ones); iterations p50 {} p99 {} max {}{}",
+                m.cycles, m.solved, m.capped, m.failed, m.iterations_p50, m.iterations_p99, m.iterations_max,
+                m.compute.map_or(String::new(), |t| format!("; {t}"))
             );
         }
         Ok(if report.stop.is_fault() { ExitCode::from(1) } else { ExitCode::SUCCESS })

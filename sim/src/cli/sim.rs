@@ -328,9 +328,6 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
         if let Some(m) = &mpc {
             println!("{m}");
         }
-        if let Some(times) = crate::study::solve_times(&outcome) {
-            println!("{times}");
-        }
         println!(
             "wrote {}, {}{}",
             telemetry.display(),

@@ -34,7 +34,8 @@ vcan_test!(
 );
 
 // The constrained predictive law (`controller.law = "mpc"`, `[controller.mpc]` as configured)
-// balances the same step; the controller's lines about the law are printed for the record.
+// balances the same step; the controller's lines about the law, with its wall-clock solve times
+// per cycle, are printed for the record.
 vcan_test!(
     #[ignore = "the MPC's solver outruns the software-emulated guest: its commands stop within \
                 12 cycles (drive EMCY 0x8250, RPDO deadline) even at horizon 10; run with \
@@ -135,6 +136,13 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
         {
             eprintln!("[balance] controller: {line}");
         }
+        // The shell's wall-clock solve times (p50 / p99 / max against half Ts) end the line.
+        assert!(
+            output
+                .lines()
+                .any(|l| l.starts_with("controller: mpc: ") && l.contains("solve time per cycle")),
+            "no solve times in the controller's output:\n{output}"
+        );
     }
     for name in ALL {
         assert_exit(&recording, name, 0);
