@@ -148,9 +148,13 @@ impl Law {
         }
     }
 
-    /// This law with the predictive part in front (the state feedback its fallback).
+    /// This law with the predictive part in front (the state feedback its fallback), its
+    /// programs' solvers built now rather than in the first cycle.
     #[must_use]
-    pub fn with_predictive(mut self, predictive: Predictive) -> Self {
+    pub fn with_predictive(mut self, mut predictive: Predictive) -> Self {
+        for (_, program) in &mut predictive.programs {
+            program.prepare();
+        }
         self.predictive = Some(predictive);
         self
     }
@@ -290,6 +294,18 @@ mod test {
             let d = largest_difference(&mut lqr.law(), &mut mpc.law(), &STATES);
             assert!(d < 1e-6, "integral {integral}: |u_mpc − u_lqr| up to {d}");
         }
+    }
+
+    #[test]
+    fn a_plans_predictive_law_has_every_program_built_before_its_first_cycle() {
+        let plan = cart_plan(|c| {
+            c.controller.law = rig::Law::Mpc;
+            c.controller.mpc.schedule_deg = vec![30.0];
+        });
+        let law = plan.law();
+        let programs = &law.predictive.as_ref().expect("predictive").programs;
+        assert_eq!(programs.len(), 2);
+        assert!(programs.iter().all(|(_, p)| p.is_prepared()));
     }
 
     #[test]

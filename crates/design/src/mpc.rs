@@ -363,6 +363,48 @@ impl Mpc {
         &self.spec
     }
 
+    /// Build the solver, unless built: its setup (the symbolic factorisation of the program)
+    /// costs far more than a solve, tens of milliseconds on a slow host, so a loop prepares
+    /// before its first cycle. A clone prepares again. False if the solver cannot be built
+    /// (every solve then fails).
+    pub fn prepare(&mut self) -> bool {
+        if self.solver.is_some() {
+            return true;
+        }
+        let Ok(settings) = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(false)
+            .max_iter(self.spec.max_iterations)
+            .build()
+        else {
+            return false;
+        };
+        let equalities = self.f.nrows() * self.spec.horizon;
+        let cones = [
+            ZeroConeT(equalities),
+            NonnegativeConeT(self.b.len() - equalities),
+        ];
+        match DefaultSolver::new(
+            &self.hessian,
+            &self.q,
+            &self.constraints,
+            &self.b,
+            &cones,
+            settings,
+        ) {
+            Ok(solver) => {
+                self.solver = Some(solver);
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Whether the solver is built ([`Mpc::prepare`]).
+    pub fn is_prepared(&self) -> bool {
+        self.solver.is_some()
+    }
+
     /// Solve for the state `xi` (length n), the command in flight `u_previous` and the
     /// reference `reference` that ξ is the error from (its first entries; the limits hold on
     /// `ξ + reference`): the first input, or why there is none.
@@ -398,40 +440,15 @@ impl Mpc {
                 self.b[row + horizon + k] = l.limit + offset;
             }
         }
-        let solver = match self.solver.as_mut() {
-            Some(solver) => {
-                if solver.update_b(&self.b).is_err() {
-                    return Solve::Failed { iterations: 0 };
-                }
-                solver
-            }
-            None => {
-                let Ok(settings) = DefaultSettingsBuilder::default()
-                    .verbose(false)
-                    .presolve_enable(false)
-                    .max_iter(self.spec.max_iterations)
-                    .build()
-                else {
-                    return Solve::Failed { iterations: 0 };
-                };
-                let equalities = n * horizon;
-                let cones = [
-                    ZeroConeT(equalities),
-                    NonnegativeConeT(self.b.len() - equalities),
-                ];
-                let Ok(solver) = DefaultSolver::new(
-                    &self.hessian,
-                    &self.q,
-                    &self.constraints,
-                    &self.b,
-                    &cones,
-                    settings,
-                ) else {
-                    return Solve::Failed { iterations: 0 };
-                };
-                self.solver.insert(solver)
-            }
+        if !self.prepare() {
+            return Solve::Failed { iterations: 0 };
+        }
+        let Some(solver) = self.solver.as_mut() else {
+            return Solve::Failed { iterations: 0 };
         };
+        if solver.update_b(&self.b).is_err() {
+            return Solve::Failed { iterations: 0 };
+        }
         solver.solve();
         let iterations = solver.info.iterations;
         match solver.solution.status {
@@ -492,6 +509,28 @@ mod tests {
                     panic!("no solution");
                 };
                 assert!((u - lqr).abs() < 1e-6, "N = {horizon}: {u} vs LQR {lqr}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_prepared_program_solves_as_one_built_at_its_first_solve() {
+        let (f, g, q) = cart();
+        let mut lazy = Mpc::new(&f, &g, &q, 1.0, spec(20)).unwrap();
+        let mut prepared = lazy.clone();
+        assert!(!prepared.is_prepared());
+        assert!(prepared.prepare() && prepared.is_prepared());
+        assert!(!prepared.clone().is_prepared(), "a clone builds its own");
+        for xi in [
+            DVector::from_vec(vec![0.05, 0.0, 0.3, 0.0, 0.0]),
+            DVector::from_vec(vec![-0.1, 0.1, -0.03, 0.2, 0.3]),
+        ] {
+            let (a, b) = (lazy.solve(&xi, xi[4], &[]), prepared.solve(&xi, xi[4], &[]));
+            match (a, b) {
+                (Solve::Solved { u: ua, .. }, Solve::Solved { u: ub, .. }) => {
+                    assert!((ua - ub).abs() < 1e-9, "{ua} vs {ub}");
+                }
+                other => panic!("{other:?}"),
             }
         }
     }

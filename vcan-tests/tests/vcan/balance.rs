@@ -37,9 +37,6 @@ vcan_test!(
 // balances the same step; the controller's lines about the law, with its wall-clock solve times
 // per cycle, are printed for the record.
 vcan_test!(
-    #[ignore = "the MPC's solver outruns the software-emulated guest: its commands stop within \
-                12 cycles (drive EMCY 0x8250, RPDO deadline) even at horizon 10; run with \
-                `vcan-tests/run --include-ignored mpc_` where the guest has KVM or on real SocketCAN"]
     mpc_balances_30_s_upright_then_follows_a_0_1_m_step,
     |dir| {
         balance_and_step(
