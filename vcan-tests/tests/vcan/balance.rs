@@ -94,7 +94,7 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
     );
 
     // The step: the cart ends within 5 mm of start + 0.1 m.
-    let final_m = assert_final_cart("balance", &states, end, start_m + STEP_M, FINAL_TOLERANCE_M);
+    assert_final_cart("balance", &states, end, start_m + STEP_M, FINAL_TOLERANCE_M);
     let moved = states
         .iter()
         .find(|t| t.cart_m() - start_m > STEP_M / 2.0)
@@ -105,21 +105,28 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
         secs(moved.time, step_at)
     );
 
-    // The controller saw the same: the cart encoder agrees with the ground truth.
-    let encoder = recording
+    // The controller saw the same: the cart's last encoder frame agrees with the ground truth
+    // of its instant (the cart may still creep after `end`).
+    let last = recording
         .control
         .with_id(nodes.cart_tpdo1())
         .filter(|r| r.time < stopped_at)
         .last()
-        .and_then(position_value)
         .expect("a cart encoder TPDO");
+    let encoder = position_value(last).expect("a 4-byte cart encoder TPDO");
     let encoder_m = f64::from(encoder) * CART_M_PER_COUNT;
+    let then_m = states
+        .iter()
+        .rev()
+        .find(|t| t.time <= last.time)
+        .expect("a plant state before the last encoder frame")
+        .cart_m();
     // An incremental encoder counts from where the cart was at power-on: where it started.
     assert!(
-        (encoder_m - (final_m - start_m)).abs() < 0.001,
+        (encoder_m - (then_m - start_m)).abs() < 0.001,
         "cart encoder {:.3} mm vs ground truth {:.3} mm from the start",
         encoder_m * 1e3,
-        (final_m - start_m) * 1e3
+        (then_m - start_m) * 1e3
     );
 
     if recording.config.controller.law == ::rig::Law::Mpc {
