@@ -151,7 +151,13 @@ impl DriveNode {
             config.plant.cart.command_limit
         };
         DriveNode {
-            slave: Slave::new(setup.catalogue.nodes.drive, od),
+            slave: Slave::new(setup.catalogue.nodes.drive, od).with_heartbeat_phase(
+                setup
+                    .catalogue
+                    .heartbeat
+                    .phase_ms
+                    .map(|ms| Duration::from_millis(ms.into())),
+            ),
             mode: setup.mode,
             setup,
             origin: sim.plant().position(),

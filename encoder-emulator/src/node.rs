@@ -185,7 +185,8 @@ impl EncoderNode {
         };
         EncoderNode {
             role: encoder.role,
-            slave: Slave::new(encoder.node, dictionary(encoder, setup.heartbeat_period_ms)),
+            slave: Slave::new(encoder.node, dictionary(encoder, setup.heartbeat_period_ms))
+                .with_heartbeat_phase(setup.heartbeat_phase),
             counter: Counter::new(encoder.scale).mounted(encoder.direction),
             faults: FaultScript::new(encoder.role, &setup.faults),
             rng: ChaCha8Rng::seed_from_u64(setup.seed ^ role_salt),

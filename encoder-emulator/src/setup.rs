@@ -52,6 +52,8 @@ pub struct Setup {
     pub pendulum: EncoderSetup,
     /// Heartbeat producer period (0x1017), in ms.
     pub heartbeat_period_ms: u16,
+    /// Where on that period the heartbeats fall (the catalogue's `heartbeat.phase_ms`).
+    pub heartbeat_phase: Option<Duration>,
     /// How long before the SYNC (or timer) the position is sampled.
     pub sample_latency: Duration,
     /// Seed of the noise generators.
@@ -129,6 +131,10 @@ impl Setup {
                 encoders.pendulum_noise_counts,
             ),
             heartbeat_period_ms: config.timing.heartbeat_period_ms,
+            heartbeat_phase: catalogue
+                .heartbeat
+                .phase_ms
+                .map(|ms| Duration::from_millis(ms.into())),
             sample_latency: Duration::from_micros(u64::from(encoders.sample_latency_us)),
             seed: encoders.seed,
             faults: encoders.faults.clone(),

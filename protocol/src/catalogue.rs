@@ -127,6 +127,13 @@ pub struct HeartbeatSettings {
     /// Consumer heartbeat time (0x1016) in ms: a heartbeat older than this is lost
     /// (default 350: three missed beats and some margin).
     pub timeout_ms: u16,
+    /// Where on its period every node of the rig produces its heartbeats, ms on the node's
+    /// clock: the beats fall on `phase_ms + j·period`
+    /// ([`crate::heartbeat::next_on_grid`]). `None` (the default): one period after the
+    /// producer starts. Rigs sharing a bus spread their beats over the period with it
+    /// (CiA 301 lets a producer's first heartbeat come any time after its boot-up).
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
+    pub phase_ms: Option<u16>,
 }
 
 impl Default for HeartbeatSettings {
@@ -134,6 +141,7 @@ impl Default for HeartbeatSettings {
         HeartbeatSettings {
             period_ms: 100,
             timeout_ms: 350,
+            phase_ms: None,
         }
     }
 }
@@ -473,6 +481,7 @@ impl Catalogue {
             heartbeat: HeartbeatSettings {
                 period_ms: 100,
                 timeout_ms: 350,
+                phase_ms: None,
             },
             drive_tpdo1: PdoSettings::sync(mapping(&[STATUSWORD_ENTRY, VELOCITY_ACTUAL_ENTRY])),
             drive_tpdo2: PdoSettings::sync(mapping(&[POSITION_ACTUAL_ENTRY])),

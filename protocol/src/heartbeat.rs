@@ -19,6 +19,28 @@ mod field {
 /// Payload length of a heartbeat.
 pub const LEN: usize = 1;
 
+/// Return the first instant after `after` on the grid `phase + j·period` (j ≥ 0; the phase
+/// taken modulo the period); `after + period` for a zero period.
+pub fn next_on_grid(
+    after: core::time::Duration,
+    period: core::time::Duration,
+    phase: core::time::Duration,
+) -> core::time::Duration {
+    let period_ns = period.as_nanos();
+    if period_ns == 0 {
+        return after + period;
+    }
+    let phase_ns = phase.as_nanos() % period_ns;
+    let after_ns = after.as_nanos();
+    let next_ns = if after_ns < phase_ns {
+        phase_ns
+    } else {
+        phase_ns + ((after_ns - phase_ns) / period_ns + 1) * period_ns
+    };
+    let secs = u64::try_from(next_ns / 1_000_000_000).unwrap_or(u64::MAX);
+    core::time::Duration::new(secs, (next_ns % 1_000_000_000) as u32)
+}
+
 /// The NMT state byte of a heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum NmtState {
@@ -269,6 +291,21 @@ mod test {
 
     fn node(raw: u8) -> NodeId {
         NodeId::new(raw).unwrap()
+    }
+
+    /// Period 100 ms, phase 34 ms: before the first grid point the beat is at 34 ms, on a
+    /// grid point the next one; a phase beyond the period wraps (134 ≡ 34).
+    #[test]
+    fn next_on_grid_keeps_the_phase() {
+        use core::time::Duration;
+        let ms = Duration::from_millis;
+        let p = ms(100);
+        assert_eq!(next_on_grid(ms(0), p, ms(34)), ms(34));
+        assert_eq!(next_on_grid(ms(34), p, ms(34)), ms(134));
+        assert_eq!(next_on_grid(ms(35), p, ms(34)), ms(134));
+        assert_eq!(next_on_grid(ms(250), p, ms(134)), ms(334));
+        assert_eq!(next_on_grid(ms(0), p, ms(0)), ms(100));
+        assert_eq!(next_on_grid(ms(7), Duration::ZERO, ms(3)), ms(7));
     }
 
     #[test]

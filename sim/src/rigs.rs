@@ -43,6 +43,22 @@ pub const MAX_RIGS: usize = 31;
 /// The shortest SDO timeout of a rig among several, ms.
 pub const RIGS_SDO_TIMEOUT_MS: u32 = 1000;
 
+/// The heartbeat period of every node of a rig among several, ms.
+///
+/// Every node's transmit queue is a FIFO and a heartbeat has the bus's lowest priority:
+/// while any rig commissions its nodes, the SDO requests and answers follow each other without
+/// a gap and a heartbeat queued meanwhile waits for all of them, holding its node's SYNC or
+/// PDOs behind it (with 100 ms and the beats spread, 7 of 15 rigs stopped at start-up: drive
+/// RPDO deadline, stale encoder). At one second a node's first beat comes after the rigs'
+/// commissioning is over, and the period holds a cycle per rig (31 rigs, 100 cycles). A silent
+/// controller is still caught within 30 ms by the drive's RPDO deadline, a silent encoder
+/// within a cycle by the loop.
+pub const RIGS_HEARTBEAT_PERIOD_MS: u16 = 1000;
+
+/// The heartbeat consumer time of a rig among several, ms: three and a half periods, as the
+/// single rig's 350 ms for 100 ms.
+pub const RIGS_HEARTBEAT_TIMEOUT_MS: u16 = 3500;
+
 /// What one rig of several did.
 #[derive(Debug, Clone, Serialize)]
 pub struct RigOutcome {
@@ -295,6 +311,21 @@ pub fn rig_config(base: &rig::Config, k: usize) -> Result<rig::Config, SimError>
     // Every rig's controller on the one virtual clock's grid: all rigs sample at once, the
     // bus's worst case every cycle.
     config.timing.sync_on_clock_grid = true;
+    // Heartbeats every second, each rig's in a cycle of its own (see `heartbeat_phase_ms`).
+    for (period, timeout) in [
+        (
+            &mut config.catalogue.heartbeat.period_ms,
+            &mut config.catalogue.heartbeat.timeout_ms,
+        ),
+        (
+            &mut config.timing.heartbeat_period_ms,
+            &mut config.timing.heartbeat_timeout_ms,
+        ),
+    ] {
+        *period = RIGS_HEARTBEAT_PERIOD_MS;
+        *timeout = RIGS_HEARTBEAT_TIMEOUT_MS;
+    }
+    config.catalogue.heartbeat.phase_ms = heartbeat_phase_ms(&config.catalogue, k);
     // All controllers commission their nodes at once, beside the loops already running, and
     // SDO answers (COB-IDs 0x580 + node) lose arbitration to every rig's loop: with 17 rigs
     // an answer can wait longer than three tries of the default 200 ms.
@@ -304,6 +335,33 @@ pub fn rig_config(base: &rig::Config, k: usize) -> Result<rig::Config, SimError>
         reason: format!("rig {k}: {e}"),
     })?;
     Ok(config)
+}
+
+/// How early before a SYNC grid point a rig's heartbeats are queued, µs: the virtual clock's
+/// timers fire on whole milliseconds, so one millisecond.
+const HEARTBEAT_LEAD_US: u64 = 1000;
+
+/// The heartbeat phase of rig `k` among several, ms: the rigs take turns over the heartbeat
+/// period, rig `k` in cycle `k mod (period / Ts)`, and all four nodes of a rig beat one
+/// millisecond before that cycle's end (its next SYNC grid point, at (j + ½)·Ts of the clock).
+///
+/// Why there: each node's transmit queue is a FIFO, so a heartbeat (the bus's lowest
+/// priority) queued ahead of a node's loop frames holds them until it wins arbitration. Late
+/// in the cycle every node has queued its frames of the cycle (the last command of 17 rigs
+/// 7.4 ms after its SYNC), so a heartbeat waits behind them, goes out once the cycle's burst
+/// is over and is off the bus before the next SYNCs; and with the rigs taking turns a cycle
+/// carries the heartbeats of one rig (of ⌈N / cycles⌉) instead of all 4·N at once. `None`
+/// when the catalogue has no heartbeat or no SYNC period.
+pub fn heartbeat_phase_ms(catalogue: &protocol::catalogue::Catalogue, k: usize) -> Option<u16> {
+    let period_us = u64::from(catalogue.heartbeat.period_ms) * 1000;
+    let cycle_us = u64::from(catalogue.sync.period_us);
+    if period_us == 0 || cycle_us == 0 {
+        return None;
+    }
+    let cycles = (period_us / cycle_us).max(1);
+    let slot = u64::try_from(k).unwrap_or(u64::MAX) % cycles;
+    let at_us = (slot * cycle_us + cycle_us / 2 + cycle_us - HEARTBEAT_LEAD_US) % period_us;
+    u16::try_from(at_us / 1000).ok()
 }
 
 /// Check that rigs `0..n` of `base` share no COB-ID.

@@ -134,13 +134,30 @@ impl Ids {
 struct Producer<F> {
     frame: F,
     period: Duration,
+    /// `Some`: the beats after the first stay on `phase + j·period` (the catalogue's
+    /// `heartbeat.phase_ms`); `None`: one period apart from the first.
+    phase: Option<Duration>,
     next: Option<Duration>,
 }
 
 impl<F: Clone> Producer<F> {
     fn start(&mut self, t: Duration, out: &mut Out<F>) {
         out.send(self.frame.clone());
-        self.next = Some(t + self.period);
+        self.next = Some(self.after(t));
+    }
+
+    /// The next beat after one at `t`: one period on, or the first point of the phase's grid
+    /// at least one period on.
+    fn after(&self, t: Duration) -> Duration {
+        let one_on = t + self.period;
+        match self.phase {
+            Some(phase) => protocol::heartbeat::next_on_grid(
+                one_on.saturating_sub(Duration::from_nanos(1)),
+                self.period,
+                phase,
+            ),
+            None => one_on,
+        }
     }
 
     /// Send the heartbeat when due; one that is late does not bunch up the following ones.
@@ -151,7 +168,7 @@ impl<F: Clone> Producer<F> {
         out.send(self.frame.clone());
         let mut next = next + self.period;
         if next <= t {
-            next = t + self.period;
+            next = self.after(t);
         }
         self.next = Some(next);
     }
@@ -248,6 +265,10 @@ impl<F: embedded_can::Frame + Clone> Master<F> {
                 heartbeat: Producer {
                     frame: own.to_frame(),
                     period: heartbeat_period,
+                    phase: cat
+                        .heartbeat
+                        .phase_ms
+                        .map(|ms| Duration::from_millis(ms.into())),
                     next: None,
                 },
                 cat,

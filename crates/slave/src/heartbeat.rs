@@ -12,6 +12,8 @@ use crate::od::OdError;
 pub struct Producer {
     period: Option<Duration>,
     next_due: Option<Duration>,
+    /// `Some`: the beats stay on `phase + j·period`; `None`: one period after each start.
+    phase: Option<Duration>,
 }
 
 impl Producer {
@@ -22,10 +24,33 @@ impl Producer {
         producer
     }
 
-    /// Change the period (0 = off); the next heartbeat is one new period after `now`.
+    /// Change the period (0 = off); the next heartbeat is one new period after `now`, or with
+    /// a phase the first point of its grid after `now`.
     pub fn configure(&mut self, now: Duration, period_ms: u16) {
         self.period = (period_ms > 0).then(|| Duration::from_millis(u64::from(period_ms)));
-        self.next_due = self.period.map(|p| now + p);
+        self.next_due = self.period.map(|p| self.after(now, p));
+    }
+
+    /// Keep the beats on the grid `phase + j·period` of the node's clock from now on (`None`:
+    /// one period after each start, the default).
+    pub fn set_phase(&mut self, now: Duration, phase: Option<Duration>) {
+        self.phase = phase;
+        self.next_due = self.period.map(|p| self.after(now, p));
+    }
+
+    /// The first beat after a start at `now` with period `period`: one period on, or the
+    /// first point of the phase's grid at least one period on (a node's first beats never
+    /// come sooner than without a phase, while the boot's SDO traffic is at its densest).
+    fn after(&self, now: Duration, period: Duration) -> Duration {
+        let one_on = now + period;
+        match self.phase {
+            Some(phase) => protocol::heartbeat::next_on_grid(
+                one_on.saturating_sub(Duration::from_nanos(1)),
+                period,
+                phase,
+            ),
+            None => one_on,
+        }
     }
 
     /// Return the period, `None` if off.
@@ -46,7 +71,11 @@ impl Producer {
         match (self.period, self.next_due) {
             (Some(period), Some(due)) if now >= due => {
                 let next = due + period;
-                self.next_due = Some(if next > now { next } else { now + period });
+                self.next_due = Some(match self.phase {
+                    _ if next > now => next,
+                    Some(phase) => protocol::heartbeat::next_on_grid(now, period, phase),
+                    None => now + period,
+                });
                 true
             }
             _ => false,
@@ -259,6 +288,27 @@ mod test {
         assert!(p.poll(ms(420)));
         assert_eq!(p.next_due(), Some(ms(520)));
         assert!(!p.poll(ms(421)));
+    }
+
+    /// With a phase of 30 ms the beats stay on 30 + j·100 ms: the first after the start at
+    /// 5 ms at least a period on, at 130; a late wake-up rejoins the grid at once; a new
+    /// period keeps the phase (50 ms: the grid point 480 is sooner than a period after 431).
+    #[test]
+    fn producer_with_a_phase_stays_on_it() {
+        let mut p = Producer::new(ms(5), 100);
+        p.set_phase(ms(5), Some(ms(30)));
+        assert_eq!(p.next_due(), Some(ms(130)));
+        assert!(!p.poll(ms(129)));
+        assert!(p.poll(ms(130)));
+        assert_eq!(p.next_due(), Some(ms(230)));
+        assert!(p.poll(ms(445)));
+        assert_eq!(p.next_due(), Some(ms(530)));
+        p.configure(ms(431), 50);
+        assert_eq!(p.next_due(), Some(ms(530)));
+        // At the phase 0 the beats are those without a phase after a start at 0.
+        let mut q = Producer::new(ms(0), 100);
+        q.set_phase(ms(0), Some(ms(0)));
+        assert_eq!(q.next_due(), Some(ms(100)));
     }
 
     #[test]

@@ -318,6 +318,13 @@ impl<D: ObjectDictionary> Slave<D> {
         }
     }
 
+    /// Produce the heartbeats on the grid `phase + j·period` of the node's clock
+    /// ([`protocol::heartbeat::next_on_grid`]) instead of one period after each start.
+    pub fn with_heartbeat_phase(mut self, phase: Option<Duration>) -> Slave<D> {
+        self.producer.set_phase(Duration::ZERO, phase);
+        self
+    }
+
     /// Return the node ID.
     pub fn node(&self) -> NodeId {
         self.node
