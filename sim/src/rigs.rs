@@ -122,6 +122,9 @@ pub struct RigsOutcome {
     /// Per message class, the response-time analysis's bound against the simulated worst
     /// case.
     pub analysis: Vec<ClassLatency>,
+    /// Whether the analysis showed the bus idle at every cycle's critical instant (its bound
+    /// for the frames as sent then has no blocking).
+    pub analysis_from_idle: bool,
 }
 
 /// The message classes of the rigs' loops, as the analysis and the table name them.
@@ -166,9 +169,13 @@ impl Class {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ClassLatency {
     pub class: Class,
-    /// The response-time analysis's bound, the largest over the rigs' messages of the class
-    /// (`None`: the analysis finds no bound).
+    /// The response-time analysis's bound for the frames as sent, the largest over the rigs'
+    /// messages of the class (`None`: the analysis finds no bound); see [`message_set`].
     pub predicted_us: Option<f64>,
+    /// The bound for any payload of the frames' lengths: worst-case stuff bits (Davis et al.
+    /// eq. 1; on CAN FD each phase's worst case) and blocking by the longest lower-priority
+    /// frame.
+    pub a_priori_us: Option<f64>,
     /// The largest on the simulated bus once every rig's loop runs.
     pub simulated_us: Option<f64>,
 }
@@ -206,6 +213,7 @@ pub fn message_set(
             period_ns,
             jitter_ns: 0,
             fd_data_bitrate,
+            bits: None,
         };
         let sync_len = usize::from(c.sync.counter_overflow > 0);
         set.push((Class::Sync, message(c.sync.cob_id, sync_len, cycle_ns)));
@@ -239,20 +247,132 @@ pub fn message_set(
     set
 }
 
-/// The analysis's bound and the simulated worst case per reported class: frames of the
+/// The longest frame (exact stuff bits, on the bus at `bitrate` and a data phase at
+/// `data_bitrate`) of every message of `set` in `frames` from `steady_from` on, by
+/// arbitration key.
+fn longest_sent(
+    set: &[(Class, timing::rta::Message)],
+    frames: &[TapRecord],
+    steady_from: Timestamp,
+    (bitrate, data_bitrate): (u32, u32),
+) -> std::collections::HashMap<u64, protocol::bits::FdBits> {
+    let mut longest: std::collections::HashMap<u64, protocol::bits::FdBits> = set
+        .iter()
+        .map(|&(_, m)| (m.priority, protocol::bits::FdBits::default()))
+        .collect();
+    for r in frames
+        .iter()
+        .filter(|r| !r.corrupted && r.timestamp >= steady_from)
+    {
+        let key = timing::rta::arbitration_key(
+            r.frame.raw_id(),
+            r.frame.is_extended(),
+            r.frame.is_remote(),
+        );
+        if let Some(worst) = longest.get_mut(&key) {
+            let bits = r.frame.bits(protocol::bits::Stuffing::Exact);
+            if bits.duration(bitrate, data_bitrate) > worst.duration(bitrate, data_bitrate) {
+                *worst = bits;
+            }
+        }
+    }
+    longest
+}
+
+/// Whether the bus is idle at every cycle's critical instant in the steady state: the
+/// cycle's loop frames end by `loop_end_ps` after it (their bound from an idle bus), and the
+/// heartbeats of the busiest cycle — queued [`HEARTBEAT_LEAD_US`] before the next critical
+/// instant, behind the loop frames — end before it. Then nothing lower-priority can hold the
+/// bus when the SYNCs are queued, and no heartbeat sits in a node's FIFO ahead of its loop
+/// frames.
+fn quiet_before_next_cycle(
+    configs: &[rig::Config],
+    set: &[(Class, timing::rta::Message)],
+    bounds: &[timing::rta::Bound],
+) -> bool {
+    let Some(base) = configs.first() else {
+        return false;
+    };
+    let cycle_us = f64::from(base.catalogue.sync.period_us);
+    let loop_end_us = set
+        .iter()
+        .zip(bounds)
+        .filter(|((class, _), _)| *class != Class::Heartbeat)
+        .map(|(_, b)| b.response_us)
+        .try_fold(0.0f64, |end, r| r.map(|r| end.max(r)));
+    let Some(loop_end_us) = loop_end_us else {
+        return false;
+    };
+    // Heartbeat time per phase (one entry per rig's cycle slot).
+    let mut per_phase: std::collections::HashMap<Option<u16>, f64> =
+        std::collections::HashMap::new();
+    let mut offset = 0;
+    for config in configs {
+        let count = message_count(config);
+        let heartbeat_us: f64 = set[offset..offset + count]
+            .iter()
+            .zip(&bounds[offset..offset + count])
+            .filter(|((class, _), _)| *class == Class::Heartbeat)
+            .map(|(_, b)| b.transmission_us)
+            .sum();
+        *per_phase
+            .entry(config.catalogue.heartbeat.phase_ms)
+            .or_insert(0.0) += heartbeat_us;
+        offset += count;
+    }
+    // Unphased heartbeats may fall anywhere: not known to be quiet.
+    if per_phase.contains_key(&None) && per_phase.values().any(|&us| us > 0.0) {
+        return false;
+    }
+    let busiest_us = per_phase.values().copied().fold(0.0, f64::max);
+    let released_us = cycle_us - HEARTBEAT_LEAD_US as f64;
+    loop_end_us.max(released_us) + busiest_us <= cycle_us
+}
+
+/// How many messages [`message_set`] lists for one rig of `config`.
+fn message_count(config: &rig::Config) -> usize {
+    message_set(std::slice::from_ref(config), None).len()
+}
+
+/// The analysis's bounds and the simulated worst case per reported class: frames of the
 /// record from `steady_from` on, their latency the time since the last critical instant
-/// (the grid `origin + (j + ½)·Ts`).
+/// (the grid `origin + (j + ½)·Ts`). Returns the classes and whether the bus was shown idle
+/// at the critical instants ([`quiet_before_next_cycle`]).
+///
+/// The bound for the frames as sent takes each message's longest frame of the record
+/// (exact stuff bits of the payloads the rigs really send) and, when the cycle's traffic is
+/// shown to end before the next critical instant, no blocking; the a-priori bound takes the
+/// worst-case stuff bits of any payload of the frames' lengths and the longest lower-priority
+/// frame as blocking. The first is the tight one for these rigs (the loop's frames as sent are
+/// 10–20 % shorter than the worst case); the second holds for any data.
 fn class_latencies(
     configs: &[rig::Config],
     fd_data_bitrate: Option<u32>,
     frames: &[TapRecord],
     origin: Timestamp,
     steady_from: Timestamp,
-) -> Vec<ClassLatency> {
+) -> (Vec<ClassLatency>, bool) {
     let base = &configs[0];
     let set = message_set(configs, fd_data_bitrate);
     let messages: Vec<_> = set.iter().map(|&(_, m)| m).collect();
-    let bounds = timing::rta::analyse(&messages, base.bus.bitrate);
+    let a_priori = timing::rta::analyse(&messages, base.bus.bitrate);
+    let rates = (base.bus.bitrate, fd_data_bitrate.unwrap_or(0));
+    let longest = longest_sent(&set, frames, steady_from, rates);
+    let as_sent: Vec<_> = messages
+        .iter()
+        .map(|m| timing::rta::Message {
+            bits: longest.get(&m.priority).copied().filter(|b| b.total() > 0),
+            ..*m
+        })
+        .collect();
+    let from_idle =
+        timing::rta::analyse_with(&as_sent, base.bus.bitrate, timing::rta::Blocking::Idle);
+    let idle = quiet_before_next_cycle(configs, &set, &from_idle);
+    let bounds = if idle {
+        from_idle
+    } else {
+        timing::rta::analyse(&as_sent, base.bus.bitrate)
+    };
     let class_of: std::collections::HashMap<u64, Class> =
         set.iter().map(|&(class, m)| (m.priority, class)).collect();
     let period_ns = u64::from(base.catalogue.sync.period_us) * 1000;
@@ -276,26 +396,26 @@ fn class_latencies(
         let worst = simulated.entry(class).or_insert(0.0);
         *worst = worst.max(us);
     }
-    Class::REPORTED
+    let worst_of = |bounds: &[timing::rta::Bound], class: Class| {
+        set.iter()
+            .zip(bounds)
+            .filter(|((c, _), _)| *c == class)
+            .map(|(_, b)| b.response_us)
+            .try_fold(None::<f64>, |worst, r| {
+                r.map(|r| Some(worst.map_or(r, |w| w.max(r))))
+            })
+            .flatten()
+    };
+    let classes = Class::REPORTED
         .iter()
-        .map(|&class| {
-            let mut responses = set
-                .iter()
-                .zip(&bounds)
-                .filter(|((c, _), _)| *c == class)
-                .map(|(_, b)| b.response_us);
-            let predicted = responses
-                .try_fold(None::<f64>, |worst, r| {
-                    r.map(|r| Some(worst.map_or(r, |w| w.max(r))))
-                })
-                .flatten();
-            ClassLatency {
-                class,
-                predicted_us: predicted,
-                simulated_us: simulated.get(&class).copied(),
-            }
+        .map(|&class| ClassLatency {
+            class,
+            predicted_us: worst_of(&bounds, class),
+            a_priori_us: worst_of(&a_priori, class),
+            simulated_us: simulated.get(&class).copied(),
         })
-        .collect()
+        .collect();
+    (classes, idle)
 }
 
 /// The configuration of rig `k` of several: the catalogue of block `k`, encoder seed
@@ -566,7 +686,7 @@ async fn run_async(
         .map_or(Timestamp::new(Duration::MAX), |t| {
             t + Duration::from_secs_f64(base.timing.sample_period_s)
         });
-    let analysis = class_latencies(
+    let (analysis, analysis_from_idle) = class_latencies(
         &configs,
         fd_data_bitrate,
         &control_frames,
@@ -575,6 +695,7 @@ async fn run_async(
     );
     Ok(RigsOutcome {
         analysis,
+        analysis_from_idle,
         rigs,
         control_frames,
         control_bus: base.bus.control.clone(),

@@ -66,17 +66,60 @@ fn three_rigs_balance_on_one_bus() {
     assert!(encoder(0) < encoder(1) && encoder(1) < encoder(2));
     assert!(command(0) < command(1) && command(1) < command(2));
 
-    // The response-time analysis bounds every class's simulated worst case (from the SYNC
-    // grid point), pessimistic by the worst-case stuff bits and one blocking frame.
+    assert_tight_analysis(&out);
+}
+
+/// The response-time analysis for the frames as sent bounds every class's simulated worst case
+/// (from the SYNC grid point) and is within 10 % of it, the bus shown idle at the critical
+/// instants; the a-priori bound (worst-case stuffing, blocking) is above both.
+fn assert_tight_analysis(out: &rigs::RigsOutcome) {
+    assert!(
+        out.analysis_from_idle,
+        "the bus not shown idle at the cycle's start"
+    );
     let classes: Vec<_> = out.analysis.iter().map(|c| c.class).collect();
     assert_eq!(classes, rigs::Class::REPORTED);
     for c in &out.analysis {
         let (bound, simulated) = (c.predicted_us.unwrap(), c.simulated_us.unwrap());
         assert!(bound >= simulated, "{c:?}");
-        if c.class != rigs::Class::Sync {
-            assert!(c.pessimism().unwrap() < 0.25, "{c:?}");
-        }
+        assert!(c.pessimism().unwrap() < 0.10, "{c:?}");
+        assert!(c.a_priori_us.unwrap() >= bound, "{c:?}");
     }
+}
+
+/// Fifteen rigs, 3 s: the heartbeats spread over their period (rig k's in cycle k, 1 ms
+/// before its SYNC) never hold a node's loop frames in its FIFO, every rig balances, and the
+/// analysis is within 10 % above the simulation (with the 4·N heartbeats at one instant the
+/// simulation went up to 8.6 ms over a SYNC bound of 1.1 ms).
+#[test]
+fn fifteen_rigs_keep_the_bound() {
+    let out = rigs::run(&config(3.0), 15, None).expect("15 rigs run");
+    for r in &out.rigs {
+        assert_eq!(r.stop, "requested", "rig {}: {r:?}", r.rig);
+        assert!(r.timing.deadline_met(), "rig {}: {:?}", r.rig, r.timing);
+    }
+    assert_tight_analysis(&out);
+}
+
+/// Heartbeat phases: rig k beats in cycle k of the rigs' 1 s period, 1 ms before that cycle's
+/// SYNC grid point at (j + ½)·Ts: 14 ms, 24 ms, …; rig 100 would share rig 0's cycle.
+#[test]
+fn rigs_take_turns_for_their_heartbeats() {
+    let base = config(1.0);
+    let phase = |k| {
+        rigs::rig_config(&base, k)
+            .unwrap()
+            .catalogue
+            .heartbeat
+            .phase_ms
+    };
+    assert_eq!(phase(0), Some(14));
+    assert_eq!(phase(1), Some(24));
+    assert_eq!(phase(30), Some(314));
+    let c = rigs::rig_config(&base, 2).unwrap();
+    assert_eq!(c.catalogue.heartbeat.period_ms, 1000);
+    assert_eq!(c.timing.heartbeat_period_ms, 1000);
+    assert_eq!(rigs::heartbeat_phase_ms(&c.catalogue, 100), Some(14));
 }
 
 #[test]

@@ -753,6 +753,7 @@ fn response_rows(
             period_ns: period as u64,
             jitter_ns: observed.jitter_ns,
             fd_data_bitrate: None,
+            bits: None,
         })
         .collect();
     let bounds = rta::analyse(&messages, rates.nominal);

@@ -20,6 +20,12 @@
 //! stuff bits of each phase ([`protocol::bits::fd_frame_bits`]); arbitration, blocking and
 //! the fixed points are the same.
 //!
+//! Two refinements for a system whose frames are known: a message may carry the bits of its
+//! longest frame as sent ([`Message::bits`], exact stuffing) instead of the worst case of its
+//! length, and a message set released together each cycle, whose other traffic is shown to
+//! end before the next release, may be analysed from an idle bus ([`Blocking::Idle`]: no
+//! blocking term).
+//!
 //! Deadlines are implicit (`D_m = T_m`). Arithmetic is in integer picoseconds, so the ceilings
 //! are exact. A message set with utilisation ≥ 1 has an unbounded busy period; the analysis then
 //! reports no bound for the messages whose busy period does not close.
@@ -42,11 +48,33 @@ pub struct Message {
     /// `Some(rate)`: a CAN FD frame with bit-rate switching, its data phase at `rate` bit/s;
     /// `None`: a classic frame.
     pub fd_data_bitrate: Option<u32>,
+    /// `Some`: the bits of the message's longest frame as sent (exact stuffing, at each rate),
+    /// its transmission time instead of the worst case of `max_len` bytes; for a bound on
+    /// the frames a system really sends rather than on any payload of that length.
+    pub bits: Option<protocol::bits::FdBits>,
+}
+
+/// What may hold the bus at a message's critical instant (its blocking `B_m`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blocking {
+    /// Any lower-priority frame may just have started: `B_m = max C_k` over them (Davis
+    /// eq. 4), for messages released at arbitrary instants.
+    LowerPriority,
+    /// The bus is idle at the critical instant (`B_m = 0`): for a message set released
+    /// together each cycle whose other traffic is known to end before the next release.
+    Idle,
 }
 
 impl Message {
     /// The worst-case transmission time `C_m` in ps, the nominal bit time being `tau` ps.
     fn transmission_ps(&self, tau: u64) -> u64 {
+        let data_tau = |rate: Option<u32>| {
+            rate.map_or(tau, |r| 1_000_000_000_000u64.div_ceil(u64::from(r.max(1))))
+        };
+        if let Some(bits) = self.bits {
+            return u64::from(bits.nominal) * tau
+                + u64::from(bits.data) * data_tau(self.fd_data_bitrate);
+        }
         match self.fd_data_bitrate {
             None => worst_case_bits(self.extended, self.max_len) * tau,
             Some(data_bitrate) => {
@@ -63,8 +91,7 @@ impl Message {
                     &payload[..len],
                     protocol::bits::Stuffing::WorstCase,
                 );
-                let data_tau = 1_000_000_000_000u64.div_ceil(u64::from(data_bitrate.max(1)));
-                u64::from(bits.nominal) * tau + u64::from(bits.data) * data_tau
+                u64::from(bits.nominal) * tau + u64::from(bits.data) * data_tau(Some(data_bitrate))
             }
         }
     }
@@ -113,8 +140,15 @@ pub fn arbitration_key(id: u32, extended: bool, remote: bool) -> u64 {
 /// message set whose busy periods close).
 const MAX_ITERATIONS: usize = 100_000;
 
-/// Analyses `messages` at `bitrate` bit/s; bounds come back in the order given.
+/// Analyses `messages` at `bitrate` bit/s, each blocked by the longest lower-priority frame;
+/// bounds come back in the order given.
 pub fn analyse(messages: &[Message], bitrate: u32) -> Vec<Bound> {
+    analyse_with(messages, bitrate, Blocking::LowerPriority)
+}
+
+/// Analyses `messages` at `bitrate` bit/s with `blocking`; bounds come back in the order
+/// given.
+pub fn analyse_with(messages: &[Message], bitrate: u32, blocking: Blocking) -> Vec<Bound> {
     if bitrate == 0 {
         return messages
             .iter()
@@ -141,11 +175,14 @@ pub fn analyse(messages: &[Message], bitrate: u32) -> Vec<Bound> {
             let higher: Vec<usize> = (0..messages.len())
                 .filter(|&k| k != m && messages[k].priority < msg.priority)
                 .collect();
-            let blocking = (0..messages.len())
-                .filter(|&k| k != m && messages[k].priority > msg.priority)
-                .map(|k| c[k])
-                .max()
-                .unwrap_or(0);
+            let blocking = match blocking {
+                Blocking::LowerPriority => (0..messages.len())
+                    .filter(|&k| k != m && messages[k].priority > msg.priority)
+                    .map(|k| c[k])
+                    .max()
+                    .unwrap_or(0),
+                Blocking::Idle => 0,
+            };
             let t_m = ps(msg.period_ns).max(1);
             let j_m = ps(msg.jitter_ns);
             let c_m = c[m];
@@ -251,7 +288,33 @@ mod test {
             period_ns: period_us * 1000,
             jitter_ns: jitter_us * 1000,
             fd_data_bitrate: None,
+            bits: None,
         }
+    }
+
+    /// Frames as sent, from an idle bus: three messages of 100, 120 and 80 bits at 1 Mbit/s
+    /// (the 80-bit one with 40 of them at a 4 Mbit/s data phase: 40 + 10 = 50 µs) respond at
+    /// 100, 220 and 270 µs; with blocking by lower priorities the first two wait 120 µs more
+    /// and 50 µs more.
+    #[test]
+    fn frames_as_sent_from_an_idle_bus() {
+        let sent = |priority, nominal, data, fd: Option<u32>| Message {
+            bits: Some(protocol::bits::FdBits { nominal, data }),
+            fd_data_bitrate: fd,
+            ..message(priority, 8, 10_000, 0)
+        };
+        let set = [
+            sent(1, 100, 0, None),
+            sent(2, 120, 0, None),
+            sent(3, 40, 40, Some(4_000_000)),
+        ];
+        let idle = analyse_with(&set, 1_000_000, Blocking::Idle);
+        let responses: Vec<_> = idle.iter().map(|b| b.response_us).collect();
+        assert_eq!(responses, [Some(100.0), Some(220.0), Some(270.0)]);
+        assert_eq!(idle[2].transmission_us, 50.0);
+        let blocked = analyse(&set, 1_000_000);
+        let responses: Vec<_> = blocked.iter().map(|b| b.response_us).collect();
+        assert_eq!(responses, [Some(220.0), Some(270.0), Some(270.0)]);
     }
 
     /// An 8-byte FD frame with BRS at 1/5 Mbit/s: 17 arbitration bits + ⌊16/4⌋ = 4 stuff bits

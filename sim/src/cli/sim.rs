@@ -382,6 +382,7 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
         "bitrate": config.bus.bitrate,
         "fd_data_bitrate": args.fd_data_bitrate,
         "analysis": outcome.analysis,
+        "analysis_from_idle": outcome.analysis_from_idle,
         "sample_period_s": config.timing.sample_period_s,
     });
     let summary = args.out.join("summary.json");
@@ -443,10 +444,18 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
             candump_path.display(),
             summary.display()
         );
-        println!("  response-time analysis, worst critical instant → end of frame per class, µs:");
         println!(
-            "  {:>10} {:>9} {:>9} {:>10}",
-            "class", "bound", "simulated", "pessimism"
+            "  response-time analysis, worst critical instant → end of frame per class, µs \
+             (bound: the frames as sent, {}; a priori: worst-case stuffing, blocking):",
+            if outcome.analysis_from_idle {
+                "the bus idle at the critical instant"
+            } else {
+                "blocking by the longest lower-priority frame"
+            }
+        );
+        println!(
+            "  {:>10} {:>9} {:>9} {:>10} {:>9}",
+            "class", "bound", "simulated", "pessimism", "a priori"
         );
         for c in &outcome.analysis {
             let verdict = match (c.predicted_us, c.simulated_us) {
@@ -454,12 +463,13 @@ fn run_rigs(args: &Args, config: &rig::Config) -> Result<ExitCode, Failure> {
                 _ => "",
             };
             println!(
-                "  {:>10} {:>9} {:>9} {:>10}{verdict}",
+                "  {:>10} {:>9} {:>9} {:>10} {:>9}{verdict}",
                 c.class.name(),
                 us(c.predicted_us),
                 us(c.simulated_us),
                 c.pessimism()
                     .map_or("-".to_owned(), |p| format!("{:+.1} %", p * 100.0)),
+                us(c.a_priori_us),
             );
         }
     }
