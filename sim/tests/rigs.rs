@@ -130,7 +130,7 @@ fn too_many_rigs_is_a_clear_error() {
 
 /// Thirty-one rigs (every rig block the node IDs allow) on CAN FD with a 5 Mbit/s data phase,
 /// 2 s: every frame on the wire is an FD frame with BRS, every rig meets its deadline in every
-/// cycle and balances. On classical CAN at 1 Mbit/s the largest N is 17.
+/// cycle and balances. On classical CAN at 1 Mbit/s the largest N is 18.
 #[test]
 fn thirty_one_rigs_meet_the_deadline_on_can_fd() {
     let out = rigs::run(&config(2.0), 31, Some(5_000_000)).expect("31 rigs run");
