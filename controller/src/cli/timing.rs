@@ -81,6 +81,78 @@ pub struct Args {
     /// Stuffing mode `--max-load` checks.
     #[arg(long, value_enum, default_value_t = LoadStuffing::Exact)]
     pub load_stuffing: LoadStuffing,
+    /// Report the hop a CAN gateway adds between interfaces IF_A and IF_B instead (a log of
+    /// both sides, e.g. `candump -L any`): each frame paired with its copy on the other side,
+    /// the latency p50/p99/max per direction and message class, frames not forwarded.
+    #[arg(long, value_name = "IF_A,IF_B", value_parser = parse_hop)]
+    pub hop: Option<(String, String)>,
+    /// With `--hop`: the longest hop taken as a forward; an older unpaired frame was not
+    /// forwarded.
+    #[arg(long, value_parser = parse_duration, default_value = "100ms")]
+    pub max_hop: Duration,
+}
+
+/// `--hop IF_A,IF_B`: two different interface names.
+///
+/// # Errors
+/// A message naming the text and the expected form.
+pub fn parse_hop(text: &str) -> Result<(String, String), String> {
+    let expected = || format!("{text:?}: expected two interface names, e.g. vcan0,vxcan1");
+    let (a, b) = text.split_once(',').ok_or_else(expected)?;
+    let (a, b) = (a.trim(), b.trim());
+    if a == b
+        || timing::parse::Iface::new(a.as_bytes()).is_none()
+        || timing::parse::Iface::new(b.as_bytes()).is_none()
+    {
+        return Err(expected());
+    }
+    Ok((a.to_owned(), b.to_owned()))
+}
+
+/// `controller timing LOG --hop IF_A,IF_B`: the hop report.
+fn run_hop(args: &Args, (a, b): &(String, String)) -> Result<ExitCode, Failure> {
+    let iface = |name: &str| {
+        timing::parse::Iface::new(name.as_bytes())
+            .ok_or_else(|| Failure::usage(anyhow!("--hop {name:?}: not an interface name")))
+    };
+    let config = timing::hop::HopConfig {
+        max_hop_ns: u64::try_from(args.max_hop.as_nanos()).unwrap_or(u64::MAX),
+    };
+    let mut hop = timing::hop::HopAnalyzer::new(iface(a)?, iface(b)?, config);
+    let mut input = open_input(&args.log)?;
+    let mut lines = timing::parse::LineSplitter::default();
+    let mut buffer = vec![0u8; 256 * 1024];
+    loop {
+        match input.read(&mut buffer) {
+            Ok(0) => break,
+            Ok(n) => lines.push(&buffer[..n], |line, _| hop.push_line(line)),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                return Err(Failure::runtime(anyhow!("{}: {e}", args.log.display())));
+            }
+        }
+    }
+    lines.finish(|line, _| hop.push_line(line));
+    let report = hop.finish();
+    if args.json {
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| Failure::runtime(anyhow!("writing JSON: {e}")))?;
+        println!("{text}");
+    } else {
+        print!("{}", report.to_text());
+    }
+    let frames: u64 = report
+        .directions
+        .iter()
+        .map(|d| d.figures.forwarded + d.figures.not_forwarded)
+        .sum();
+    if frames == 0 {
+        return Err(Failure::runtime(anyhow!(
+            "{}: no timed frame on {a} or {b}",
+            args.log.display()
+        )));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `--timestamps`.
@@ -439,6 +511,9 @@ fn figure(report: &TimingReport) -> Vec<Panel> {
 
 /// Run `controller timing`.
 pub fn run(args: Args) -> Result<ExitCode, Failure> {
+    if let Some(hop) = &args.hop {
+        return run_hop(&args, hop);
+    }
     let config = analysis_config(&args)?;
     if let Some(path) = &args.plot {
         plot::ImageFormat::from_path(path).map_err(|e| Failure::usage(anyhow!("--plot {e}")))?;
@@ -525,6 +600,21 @@ mod test {
         assert!(parse_duration("2xs").unwrap_err().contains("\"2xs\""));
         assert!(parse_duration("ms").is_err());
         assert!(parse_duration("-1ms").is_err());
+    }
+
+    #[test]
+    fn hop_interfaces() {
+        assert_eq!(
+            parse_hop("vcan0,vxcan1"),
+            Ok(("vcan0".to_owned(), "vxcan1".to_owned()))
+        );
+        assert!(
+            parse_hop("vcan0")
+                .unwrap_err()
+                .contains("expected two interface names")
+        );
+        assert!(parse_hop("vcan0,vcan0").is_err());
+        assert!(parse_hop("vcan0,").is_err());
     }
 
     #[test]

@@ -2,9 +2,10 @@
 //!
 //! The crate owns the candump line parser ([`parse`]), the streaming analysis ([`Analyzer`]):
 //! per-identifier periods, the control cycle keyed by SYNC ([`cycle`]), bus load in the three
-//! stuffing modes of can-utils' `canbusload` ([`load`]), the releases a log shows ([`release`]), the worst-case response-time analysis
-//! of Davis, Burns, Bril and Lukkien ([`rta`]), and the [`TimingReport`] with its text and JSON
-//! forms.
+//! stuffing modes of can-utils' `canbusload` ([`load`]), the releases a log shows
+//! ([`release`]), the hop latency across a CAN gateway from a log of both sides ([`hop`]), the
+//! worst-case response-time analysis of Davis, Burns, Bril and Lukkien ([`rta`]), and the
+//! [`TimingReport`] with its text and JSON forms.
 //!
 //! It never reads a clock and never does I/O: the caller hands it bytes, lines or frames, in
 //! any chunking, and gets a report back. Memory stays bounded whatever the log's length:
@@ -21,6 +22,7 @@
 
 pub mod analysis;
 pub mod cycle;
+pub mod hop;
 pub mod load;
 pub mod parse;
 pub mod release;
