@@ -16,9 +16,12 @@ fn stderr(out: &Output) -> String {
 
 #[test]
 fn a_priority_outside_sched_fifo_is_a_usage_error() {
-    let out = controller(&["run", "--iface", "nosuchcan0", "--realtime", "0"]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(stderr(&out).contains("--realtime 0: expected a SCHED_FIFO priority 1..=99"));
+    for priority in ["0", "100"] {
+        let out = controller(&["run", "--iface", "nosuchcan0", "--realtime", priority]);
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        let line = format!("--realtime {priority}: expected a SCHED_FIFO priority 1..=99");
+        assert!(stderr(&out).contains(&line), "{}", stderr(&out));
+    }
 }
 
 #[test]

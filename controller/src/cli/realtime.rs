@@ -61,8 +61,20 @@ impl Realtime {
     /// returns what the kernel then reports.
     ///
     /// # Errors
-    /// The first step the kernel refused; the steps before it stay applied.
+    /// The first step the kernel refused; the steps before it are undone (the affinity as it
+    /// was, the memory unlocked), so a refusal leaves the process as it started.
     pub fn apply(&self) -> Result<Applied, RealtimeError> {
+        let before = Applied::read();
+        let result = self.apply_steps();
+        if result.is_err() {
+            before.restore_affinity();
+            // SAFETY: a plain system call; unlocking pages that are not locked is harmless.
+            unsafe { libc::munlockall() };
+        }
+        result
+    }
+
+    fn apply_steps(&self) -> Result<Applied, RealtimeError> {
         if let Some(cpu) = self.cpu {
             let available = std::thread::available_parallelism().map_or(1, |n| n.get());
             if cpu >= libc::CPU_SETSIZE as usize {
@@ -142,6 +154,24 @@ impl Applied {
     }
 }
 
+impl Applied {
+    /// Let the calling thread run on these CPUs again (nothing when none were read).
+    fn restore_affinity(&self) {
+        if self.cpus.is_empty() {
+            return;
+        }
+        // SAFETY: a zeroed cpu_set_t is the empty set; the CPUs were read from one, so each
+        // index is below CPU_SETSIZE.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &cpu in &self.cpus {
+                libc::CPU_SET(cpu, &mut set);
+            }
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+}
+
 impl fmt::Display for Applied {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let policy = match self.policy {
@@ -194,5 +224,28 @@ mod test {
             );
             assert!(e.to_string().starts_with(&format!("--cpu {cpu}:")), "{e}");
         }
+    }
+
+    /// A refusal undoes what went before it: pinned to CPU 0, then refused SCHED_FIFO (as a
+    /// user without the privilege), the thread may run on the CPUs it had again. In a thread
+    /// of its own; where the kernel grants it (root) there is nothing to undo and the test
+    /// says nothing.
+    #[test]
+    fn a_refusal_leaves_the_affinity_as_it_was() {
+        std::thread::spawn(|| {
+            let before = Applied::read();
+            match Realtime::new(5, Some(0)).unwrap().apply() {
+                Ok(_) => {}
+                Err(e) => {
+                    assert!(
+                        matches!(e, RealtimeError::Scheduler { .. } | RealtimeError::Lock(_)),
+                        "{e}"
+                    );
+                    assert_eq!(Applied::read(), before);
+                }
+            }
+        })
+        .join()
+        .unwrap();
     }
 }
