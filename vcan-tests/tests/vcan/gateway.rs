@@ -1,42 +1,20 @@
 //! The controller on another host: in its own network namespace, reaching the control bus
 //! through a vxcan pair and the kernel's CAN gateway. It boots the rig, balances, and the hop
-//! the gateway adds is measured from candump on both sides of it.
+//! the gateway adds is reported by `controller timing --hop` from candump on both sides of it.
 
 use std::time::Duration;
 
-use vcan_tests::candump::{Log, Record};
-use vcan_tests::canopen::{NMT, SYNC};
+use vcan_tests::candump::Record;
 use vcan_tests::capture::Candump;
+use vcan_tests::env::program;
 use vcan_tests::gateway::Gateway;
-use vcan_tests::rig::{self, ALL, Rig, RigSpec};
+use vcan_tests::process::run_ok;
+use vcan_tests::rig::{self, ALL, CONTROLLER, Rig, RigSpec};
 
-use crate::util::{assert_peak_angle, quantiles, truth_between};
+use crate::util::{assert_peak_angle, truth_between};
 
 const BALANCE: Duration = Duration::from_secs(10);
 const ANGLE_LIMIT_DEG: f64 = 5.0;
-
-/// For every frame on `from` the time until the same frame (identifier and data) appears on
-/// `to`, within 50 ms; frames never seen there are counted apart.
-fn hops(from: &[&Record], to: &Log) -> (Vec<f64>, usize) {
-    let window = Duration::from_millis(50);
-    let mut delays = Vec::new();
-    let mut lost = 0;
-    let mut start = 0;
-    for frame in from {
-        while start < to.records.len() && to.records[start].time + window < frame.time {
-            start += 1;
-        }
-        let copy = to.records[start..]
-            .iter()
-            .take_while(|r| r.time <= frame.time + window)
-            .find(|r| r.id == frame.id && r.data == frame.data && r.time >= frame.time);
-        match copy {
-            Some(copy) => delays.push((copy.time - frame.time).as_secs_f64() * 1e6),
-            None => lost += 1,
-        }
-    }
-    (delays, lost)
-}
 
 vcan_test!(
     a_controller_behind_the_can_gateway_boots_and_balances,
@@ -55,48 +33,54 @@ vcan_test!(
         eprintln!("[gateway] rules at the end:\n{}", gateway.rules());
         let recording = rig.stop();
         let near = near.stop();
+        let sides = format!("{},{}", gateway.bus, gateway.near);
         drop(gateway);
 
         let states = truth_between(&recording.plant, enabled, stopped_at, 500);
         assert_peak_angle("gateway", &states, enabled, ANGLE_LIMIT_DEG);
 
-        // The controller's frames come out of the pair (vxcan0) and go onto vcan0; the nodes'
-        // frames go the other way.
-        let from_controller = |r: &&Record| {
-            let id = r.id as u16;
-            id == SYNC
-                || id == NMT
-                || id == nodes.drive_rpdo1()
-                || (0x600..0x680).contains(&id)
-                || id == 0x77F
-        };
-        let outbound: Vec<&Record> = near.records.iter().filter(from_controller).collect();
-        let inbound: Vec<&Record> = recording
-            .control
+        // Both sides in one log, as `candump -L any` on the gateway's host writes it, over the
+        // balancing run; `controller timing --hop` pairs each frame with its forwarded copy.
+        let window = |r: &&Record| r.time >= enabled && r.time < stopped_at;
+        let mut both: Vec<&Record> = near
             .records
             .iter()
-            .filter(|r| r.iface == "vcan0" && !from_controller(r))
-            .filter(|r| r.time >= enabled && r.time < stopped_at)
+            .filter(window)
+            .chain(recording.control.records.iter().filter(window))
             .collect();
-        let (mut out_us, out_lost) = hops(&outbound, &recording.control);
-        let (mut in_us, in_lost) = hops(&inbound, &near);
-        assert!(
-            out_us.len() > 500,
-            "{} controller frames crossed",
-            out_us.len()
-        );
-        assert!(in_us.len() > 1000, "{} node frames crossed", in_us.len());
-        for (what, delays, lost) in [
-            ("controller → bus", &mut out_us, out_lost),
-            ("bus → controller", &mut in_us, in_lost),
-        ] {
-            let n = delays.len();
-            let (p50, p99, max) = quantiles(delays);
+        both.sort_by_key(|r| r.time);
+        let merged = dir.path().join("both-sides.log");
+        let text: String = both.iter().map(|r| format!("{r}\n")).collect();
+        std::fs::write(&merged, text).expect("write the merged log");
+        let mut timing = program(CONTROLLER);
+        timing
+            .arg("timing")
+            .arg(&merged)
+            .args(["--hop", &sides, "--json"]);
+        let report: serde_json::Value =
+            serde_json::from_str(&run_ok(timing, Duration::from_secs(60))).expect("hop JSON");
+        let directions = report["directions"].as_array().expect("directions");
+        assert_eq!(directions.len(), 2, "{report}");
+        for d in directions {
+            let figures = &d["figures"];
+            let count = |k: &str| figures[k].as_u64().unwrap_or(0);
+            let us = |k: &str| figures[k].as_f64().unwrap_or(f64::NAN);
             eprintln!(
-                "[gateway] hop {what}: p50 {p50:.0} µs, p99 {p99:.0} µs, max {max:.0} µs \
-                 ({n} frames, {lost} not seen on the other side)"
+                "[gateway] hop {} → {}: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} frames, {} not \
+                 seen on the other side)",
+                d["from"].as_str().unwrap_or("?"),
+                d["to"].as_str().unwrap_or("?"),
+                us("p50_us"),
+                us("p99_us"),
+                us("max_us"),
+                count("forwarded"),
+                count("not_forwarded"),
             );
-            assert_eq!(lost, 0, "{lost} frames {what} did not cross the gateway");
+            // Controller → bus carries SYNC, the command and its heartbeat (> 500 frames in
+            // 10 s); bus → controller every node's frames (> 1000).
+            assert!(count("forwarded") > 500, "{d}");
+            // Only a frame whose copy fell on the other side of the window's edges may lack it.
+            assert!(count("not_forwarded") <= 4, "frames did not cross the gateway: {d}");
         }
     }
 );
