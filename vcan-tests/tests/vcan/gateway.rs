@@ -62,9 +62,8 @@ vcan_test!(
         let directions = report["directions"].as_array().expect("directions");
         assert_eq!(directions.len(), 2, "{report}");
         for d in directions {
-            let figures = &d["figures"];
-            let count = |k: &str| figures[k].as_u64().unwrap_or(0);
-            let us = |k: &str| figures[k].as_f64().unwrap_or(f64::NAN);
+            let count = |k: &str| d[k].as_u64().unwrap_or(0);
+            let us = |k: &str| d[k].as_f64().unwrap_or(f64::NAN);
             eprintln!(
                 "[gateway] hop {} → {}: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} frames, {} not \
                  seen on the other side)",
