@@ -36,15 +36,12 @@ vcan_test!(
 // The constrained predictive law (`controller.law = "mpc"`, `[controller.mpc]` as configured)
 // balances the same step; the controller's lines about the law, with its wall-clock solve times
 // per cycle, are printed for the record.
-vcan_test!(
-    mpc_balances_30_s_upright_then_follows_a_0_1_m_step,
-    |dir| {
-        balance_and_step(
-            dir,
-            "[controller]\nlaw = \"mpc\"\n[controller.mpc]\nhorizon = 10\n",
-        );
-    }
-);
+vcan_test!(mpc_balances_30_s_upright_then_follows_a_0_1_m_step, |dir| {
+    balance_and_step(
+        dir,
+        "[controller]\nlaw = \"mpc\"\n[controller.mpc]\nhorizon = 10\n",
+    );
+});
 
 /// 30 s upright, then the step, judged from the plant link's ground truth; `extra` is laid
 /// over the rig's configuration.

@@ -79,7 +79,10 @@ vcan_test!(
             // 10 s); bus → controller every node's frames (> 1000).
             assert!(count("forwarded") > 500, "{d}");
             // Only a frame whose copy fell on the other side of the window's edges may lack it.
-            assert!(count("not_forwarded") <= 4, "frames did not cross the gateway: {d}");
+            assert!(
+                count("not_forwarded") <= 4,
+                "frames did not cross the gateway: {d}"
+            );
         }
     }
 );
