@@ -247,6 +247,21 @@ pub fn message_set(
     set
 }
 
+/// The uncorrupted frames of the tap from `steady_from` on, each with its arbitration key.
+fn keyed(frames: &[TapRecord], steady_from: Timestamp) -> impl Iterator<Item = (u64, &TapRecord)> {
+    frames
+        .iter()
+        .filter(move |r| !r.corrupted && r.timestamp >= steady_from)
+        .map(|r| {
+            let key = timing::rta::arbitration_key(
+                r.frame.raw_id(),
+                r.frame.is_extended(),
+                r.frame.is_remote(),
+            );
+            (key, r)
+        })
+}
+
 /// The longest frame (exact stuff bits, on the bus at `bitrate` and a data phase at
 /// `data_bitrate`) of every message of `set` in `frames` from `steady_from` on, by
 /// arbitration key.
@@ -260,15 +275,7 @@ fn longest_sent(
         .iter()
         .map(|&(_, m)| (m.priority, protocol::bits::FdBits::default()))
         .collect();
-    for r in frames
-        .iter()
-        .filter(|r| !r.corrupted && r.timestamp >= steady_from)
-    {
-        let key = timing::rta::arbitration_key(
-            r.frame.raw_id(),
-            r.frame.is_extended(),
-            r.frame.is_remote(),
-        );
+    for (key, r) in keyed(frames, steady_from) {
         if let Some(worst) = longest.get_mut(&key) {
             let bits = r.frame.bits(protocol::bits::Stuffing::Exact);
             if bits.duration(bitrate, data_bitrate) > worst.duration(bitrate, data_bitrate) {
@@ -378,15 +385,7 @@ fn class_latencies(
     let period_ns = u64::from(base.catalogue.sync.period_us) * 1000;
     let half_ns = period_ns / 2;
     let mut simulated: std::collections::HashMap<Class, f64> = std::collections::HashMap::new();
-    for r in frames
-        .iter()
-        .filter(|r| !r.corrupted && r.timestamp >= steady_from)
-    {
-        let key = timing::rta::arbitration_key(
-            r.frame.raw_id(),
-            r.frame.is_extended(),
-            r.frame.is_remote(),
-        );
+    for (key, r) in keyed(frames, steady_from) {
         let Some(&class) = class_of.get(&key) else {
             continue;
         };
