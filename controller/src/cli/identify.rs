@@ -16,7 +16,7 @@ use anyhow::Context;
 
 use super::{Failure, load_config};
 use crate::control::supervisor::StopCause;
-use crate::identify::analysis::{Identified, analyse};
+use crate::identify::analysis::{self, Identified, analyse};
 use crate::identify::experiment::{Row, Stage};
 use crate::identify::fit::{self, ServoRecord};
 use crate::identify::outcome::{self, Conclusion, DIFFERS_SIGMAS};
@@ -258,6 +258,9 @@ fn servo_panels(config: &rig::Config, rows: &[Row], id: &Identified) -> Vec<Pane
     let position: Vec<f64> = servo.iter().map(|(_, r)| r.position).collect();
     let angle: Vec<f64> = servo.iter().map(|(_, r)| r.angle).collect();
     let times: Vec<f64> = servo.iter().map(|(_, r)| r.time_s).collect();
+    // The rows the analysis trusted, so that the fit drawn is the fit reported.
+    let all_trusted = analysis::trusted(rows);
+    let trusted: Vec<bool> = servo.iter().map(|&(i, _)| all_trusted[i]).collect();
     let record = ServoRecord {
         sample_period_s: ts,
         times_s: Some(&times),
@@ -265,7 +268,7 @@ fn servo_panels(config: &rig::Config, rows: &[Row], id: &Identified) -> Vec<Pane
         command: &command,
         position: &position,
         reaction: id.rotary.map(|_| angle.as_slice()),
-        trusted: None,
+        trusted: Some(&trusted),
     };
     // The fit again: its initial state, and its prediction in the sensor's own sign.
     let predicted = fit::fit_servo(&record)

@@ -122,7 +122,7 @@ fn stage(rows: &[Row], which: Stage) -> Result<Range<usize>, AnalysisError> {
 /// in which a sensor did not answer (its value held), the next cycle's first answer may be
 /// the late one of the cycle before, taken as this cycle's: a CiA 406 transmit PDO carries
 /// no SYNC counter to tell.
-fn trusted(rows: &[Row]) -> Vec<bool> {
+pub fn trusted(rows: &[Row]) -> Vec<bool> {
     (0..rows.len())
         .map(|j| rows[j].fresh && (j == 0 || rows[j - 1].fresh))
         .collect()

@@ -368,36 +368,34 @@ impl Mpc {
     /// before its first cycle. A clone prepares again. False if the solver cannot be built
     /// (every solve then fails).
     pub fn prepare(&mut self) -> bool {
-        if self.solver.is_some() {
-            return true;
+        if self.solver.is_none() {
+            self.solver = self.build_solver();
         }
-        let Ok(settings) = DefaultSettingsBuilder::default()
+        self.solver.is_some()
+    }
+
+    /// A solver for the program, its right-hand side as it stands.
+    fn build_solver(&self) -> Option<DefaultSolver<f64>> {
+        let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)
             .max_iter(self.spec.max_iterations)
             .build()
-        else {
-            return false;
-        };
+            .ok()?;
         let equalities = self.f.nrows() * self.spec.horizon;
         let cones = [
             ZeroConeT(equalities),
             NonnegativeConeT(self.b.len() - equalities),
         ];
-        match DefaultSolver::new(
+        DefaultSolver::new(
             &self.hessian,
             &self.q,
             &self.constraints,
             &self.b,
             &cones,
             settings,
-        ) {
-            Ok(solver) => {
-                self.solver = Some(solver);
-                true
-            }
-            Err(_) => false,
-        }
+        )
+        .ok()
     }
 
     /// Whether the solver is built ([`Mpc::prepare`]).
@@ -440,9 +438,7 @@ impl Mpc {
                 self.b[row + horizon + k] = l.limit + offset;
             }
         }
-        if !self.prepare() {
-            return Solve::Failed { iterations: 0 };
-        }
+        self.prepare();
         let Some(solver) = self.solver.as_mut() else {
             return Solve::Failed { iterations: 0 };
         };

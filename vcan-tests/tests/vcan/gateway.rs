@@ -33,7 +33,8 @@ vcan_test!(
         eprintln!("[gateway] rules at the end:\n{}", gateway.rules());
         let recording = rig.stop();
         let near = near.stop();
-        let sides = format!("{},{}", gateway.bus, gateway.near);
+        let bus = gateway.bus.clone();
+        let sides = format!("{bus},{}", gateway.near);
         drop(gateway);
 
         let states = truth_between(&recording.plant, enabled, stopped_at, 500);
@@ -77,7 +78,12 @@ vcan_test!(
             );
             // Controller → bus carries SYNC, the command and its heartbeat (> 500 frames in
             // 10 s); bus → controller every node's frames (> 1000).
-            assert!(count("forwarded") > 500, "{d}");
+            let least = if d["from"].as_str() == Some(bus.as_str()) {
+                1000
+            } else {
+                500
+            };
+            assert!(count("forwarded") > least, "{d}");
             // Only a frame whose copy fell on the other side of the window's edges may lack it.
             assert!(
                 count("not_forwarded") <= 4,
