@@ -74,6 +74,12 @@ pub struct DriveCounters {
     pub tpdo_failures: u64,
 }
 
+/// With `drive.plant_state_every` above 1, states are published this many whole physics
+/// steps before the step the next expected SYNC falls in (fewer if the interval is shorter):
+/// 2 to 3 ms before it at 1 kHz, early enough that on a slow machine they reach the encoders
+/// before the SYNC does, late enough that the encoders extrapolate over little.
+pub const PUBLISH_LEAD_STEPS: u64 = 2;
+
 /// The CiA 402 drive with its plant. Pure: time and frames are arguments.
 #[derive(Debug, Clone)]
 pub struct DriveNode {
@@ -110,6 +116,9 @@ pub struct DriveNode {
     rpdo_refused: bool,
     /// The true state is published after every this many physics steps (at least 1).
     publish_every: u64,
+    /// The published steps are those whose count is this modulo `publish_every`: set at each
+    /// SYNC so that a state comes out a little before the next one ([`PUBLISH_LEAD_STEPS`]).
+    publish_phase: u64,
     /// The last physics step whose state was published.
     published: u64,
     /// Step only when called, publishing the newest state at every call (see
@@ -175,6 +184,7 @@ impl DriveNode {
             timer_floor: Duration::ZERO,
             rpdo_refused: false,
             publish_every: u64::from(config.drive.plant_state_every.max(1)),
+            publish_phase: 0,
             published: 0,
             on_demand: false,
             process_inputs: None,
@@ -304,8 +314,9 @@ impl DriveNode {
         if self.on_demand {
             return self.next_timer();
         }
-        let every = self.publish_every;
-        let step = self.sim.step_end((self.sim.steps() / every + 1) * every);
+        let (every, next) = (self.publish_every, self.sim.steps() + 1);
+        let published = next + (self.publish_phase + every - next % every) % every;
+        let step = self.sim.step_end(published);
         Some(self.next_timer().map_or(step, |timer| timer.min(step)))
     }
 
@@ -350,6 +361,21 @@ impl DriveNode {
         }
     }
 
+    /// At a SYNC: publish from now on [`PUBLISH_LEAD_STEPS`] before each whole multiple of
+    /// `publish_every` steps after it. The encoders sample at the SYNC and extrapolate the
+    /// newest state to it; published on a grid of its own, that state could be nearly a
+    /// period old, and the servo's response to the last command makes a poor guess then.
+    /// Published just before the SYNC it has arrived when the SYNC does and is extrapolated
+    /// over a step or two. Stepping on demand publishes at every call and needs no phase.
+    fn phase_publishing_to_sync(&mut self) {
+        let every = self.publish_every;
+        if self.on_demand || every == 1 {
+            return;
+        }
+        let lead = PUBLISH_LEAD_STEPS.min(every - 1);
+        self.publish_phase = (self.sim.steps() + every - lead) % every;
+    }
+
     fn publish_newest<F: Frame>(&mut self, out: &mut NodeOutput<F>) {
         let k = self.sim.steps();
         if k > self.published {
@@ -371,7 +397,7 @@ impl DriveNode {
             let report = self.sim.step(self.setup.direction * input);
             self.input = input;
             self.after_step(report, out);
-            if self.sim.steps() % self.publish_every == 0 {
+            if self.sim.steps() % self.publish_every == self.publish_phase {
                 self.publish_newest(out);
             }
         }
@@ -637,6 +663,7 @@ impl DriveNode {
                     }
                 }
                 Event::Sync { .. } => {
+                    self.phase_publishing_to_sync();
                     if self.state == State::OperationEnabled
                         && self.mode == ModeOfOperation::CyclicSynchronousVelocity
                     {
@@ -776,9 +803,11 @@ impl DriveNode {
     /// The true plant state, as the plant link carries it.
     pub fn plant_state(&self) -> PlantState {
         let s = self.sim.plant().state();
-        let (position, velocity) = match self.sim.plant() {
-            Plant::Cart(_) => ([s[0], s[2]], [s[1], s[3]]),
-            Plant::Rotary(_) => ([s[0], s[1]], [s[2], s[3]]),
+        // The rates with the input of the last step held, as it is until the next change.
+        let d = self.sim.derivative(self.setup.direction * self.input);
+        let (position, velocity, acceleration) = match self.sim.plant() {
+            Plant::Cart(_) => ([s[0], s[2]], [s[1], s[3]], [d[1], d[3]]),
+            Plant::Rotary(_) => ([s[0], s[1]], [s[2], s[3]], [d[2], d[3]]),
         };
         let mut bits = 0;
         if matches!(self.state, State::Fault | State::FaultReactionActive) {
@@ -797,6 +826,7 @@ impl DriveNode {
             time_s: self.sim.time_s(),
             position,
             velocity,
+            acceleration: acceleration.map(|a| a as f32),
             command: self.input as f32,
             flags: bits,
             // The shell knows the clock: it stamps the state when it sends it.

@@ -10,7 +10,7 @@ use protocol::id::{CobId, FunctionCode};
 use protocol::plant_link::PlantState;
 use slave::Disposition;
 
-use crate::node::{EncoderNode, NodeStats};
+use crate::node::{CoordinateTruth, EncoderNode, NodeStats};
 use crate::setup::Setup;
 
 /// What the emulator counted (logged at exit).
@@ -174,10 +174,14 @@ impl Emulator {
     /// Take a plant state true at `now`.
     pub fn on_plant_state(&mut self, now: Duration, state: &PlantState) {
         self.counters.plant_states += 1;
-        self.cart
-            .on_truth(now, state.position[0], state.velocity[0]);
-        self.pendulum
-            .on_truth(now, state.position[1], state.velocity[1]);
+        let coordinate = |i: usize| CoordinateTruth {
+            at: now,
+            position: state.position[i],
+            velocity: state.velocity[i],
+            acceleration: f64::from(state.acceleration[i]),
+        };
+        self.cart.on_truth(coordinate(0));
+        self.pendulum.on_truth(coordinate(1));
     }
 
     /// Run both nodes' timers.

@@ -23,7 +23,7 @@ use crate::counter::{Counter, Scale};
 use crate::faults::FaultScript;
 use crate::setup::{EncoderSetup, Setup};
 
-/// The longest time a plant state is extrapolated with its velocity. Beyond it the plant link
+/// The longest time a plant state is extrapolated with its rates. Beyond it the plant link
 /// is taken as stalled and the position held, as a real encoder on a stopped axis reads.
 pub const MAX_EXTRAPOLATION: Duration = Duration::from_millis(50);
 
@@ -45,18 +45,27 @@ pub struct CoordinateTruth {
     pub position: f64,
     /// Its rate, in m/s or rad/s.
     pub velocity: f64,
+    /// The rate of `velocity`, in m/s² or rad/s² (0 when the publisher did not say).
+    pub acceleration: f64,
 }
 
 impl CoordinateTruth {
-    /// The coordinate extrapolated to `t` with the velocity, at most [`MAX_EXTRAPOLATION`]
+    /// The coordinate extrapolated to `t` to second order, at most [`MAX_EXTRAPOLATION`]
     /// forward (or back).
+    ///
+    /// The second-order term matters: a drive publishing every 10 ms is sampled up to 10 ms
+    /// after its state, and a servo that has just been given a new command changes its
+    /// velocity by a good part of that command in that time. Read to first order, the cart
+    /// came out tens of micrometres ahead of or behind where it was, with the sign of the last
+    /// command's change: a phantom lead at half the sample rate that a stiff loop amplified
+    /// into an oscillation there.
     pub fn at(&self, t: Duration) -> f64 {
         let dt = if t >= self.at {
             (t - self.at).min(MAX_EXTRAPOLATION).as_secs_f64()
         } else {
             -(self.at - t).min(MAX_EXTRAPOLATION).as_secs_f64()
         };
-        self.position + self.velocity * dt
+        self.position + (self.velocity + 0.5 * self.acceleration * dt) * dt
     }
 }
 
@@ -233,17 +242,16 @@ impl EncoderNode {
         self.slave.boot(now).frames
     }
 
-    /// Take a new true state of this encoder's coordinate, true at `at`.
-    pub fn on_truth(&mut self, at: Duration, position: f64, velocity: f64) {
-        if !(position.is_finite() && velocity.is_finite()) {
+    /// Take a new true state of this encoder's coordinate.
+    pub fn on_truth(&mut self, truth: CoordinateTruth) {
+        let finite = [truth.position, truth.velocity, truth.acceleration]
+            .iter()
+            .all(|x| x.is_finite());
+        if !finite {
             return;
         }
-        self.counter.power_on(position);
-        self.truth = Some(CoordinateTruth {
-            at,
-            position,
-            velocity,
-        });
+        self.counter.power_on(truth.position);
+        self.truth = Some(truth);
     }
 
     /// Process a control-bus frame received at `now`.

@@ -62,6 +62,7 @@ fn state(x: f64, v: f64, phi: f64, omega: f64) -> PlantState {
         time_s: 0.0,
         position: [x, phi],
         velocity: [v, omega],
+        acceleration: [0.0; 2],
         command: 0.0,
         flags: 0,
         stamp_ns: 0,
@@ -647,4 +648,57 @@ proptest::proptest! {
             let _: Vec<TestFrame> = emu.poll_frames(t);
         }
     }
+}
+
+/// A drive publishing every 10 ms, 2.5 ms before each SYNC (as the drive emulator does with
+/// `drive.plant_state_every = 10`), while a stiff loop reverses the servo command at every
+/// SYNC (the oscillation at half the sample rate it must not feed): each state is
+/// extrapolated over 2.5 ms of a servo still following its last command. Read to first order
+/// the cart is off by several counts with the sign of the last reversal; with the
+/// acceleration the drive publishes, by less than a count.
+#[test]
+fn a_state_published_before_the_sync_is_read_at_the_sync_to_second_order() {
+    let config = Config::default();
+    let setup = Setup::from_config(&config).unwrap();
+    let worst_error_counts = |with_acceleration: bool| -> i32 {
+        let mut sim = config.simulator();
+        sim.release();
+        let origin = sim.plant().position();
+        let mut emu = operational(&setup, origin, 0.0);
+        let mut worst = 0;
+        let mut u = 0.1;
+        for k in 1..=60u32 {
+            let sync_s = f64::from(k) * 10e-3;
+            sim.advance_to(sync_s - 2.5e-3, u);
+            let s = sim.plant().state();
+            let d = sim.derivative(u);
+            let published = PlantState {
+                acceleration: if with_acceleration {
+                    [d[1] as f32, d[3] as f32]
+                } else {
+                    [0.0; 2]
+                },
+                ..state(s[0], s[1], s[2], s[3])
+            };
+            emu.on_plant_state(Duration::from_secs_f64(sim.time_s()), &published);
+            sim.advance_to(sync_s, u);
+            let (counts, _) = sync(&mut emu, Duration::from_secs_f64(sim.time_s()));
+            let true_counts = ((sim.plant().position() - origin) / 10e-6).floor() as i32;
+            if k > 10 {
+                worst = worst.max((counts - true_counts).abs());
+            }
+            u = -u;
+        }
+        worst
+    };
+    let first_order = worst_error_counts(false);
+    let second_order = worst_error_counts(true);
+    assert!(
+        first_order >= 3,
+        "first order: off by {first_order} counts (the case this guards against)"
+    );
+    assert!(
+        second_order <= 1,
+        "second order: off by {second_order} counts, against {first_order} at first order"
+    );
 }

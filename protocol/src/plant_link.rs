@@ -19,12 +19,18 @@
 //! | 45 | format version, [`VERSION`] | |
 //! | 46..48 | reserved, 0 | |
 //! | 48..56 | `stamp_ns`, u64 | ns: the instant the state was true on the publisher's clock |
-//! | 56..64 | reserved, 0 | |
+//! | 56..60 | `acceleration[0]`, f32 | m/s² or rad/s² |
+//! | 60..64 | `acceleration[1]`, f32 | rad/s² |
 //!
 //! `time_s` counts from the publisher's own start; `stamp_ns` places the state on the clock
 //! the nodes share (the kernel's realtime clock on SocketCAN, ns since the UNIX epoch; the
 //! virtual time on the simulated bus), so that a consumer in another process knows when the
 //! state was true however late its frame arrived. 0 means the publisher did not say.
+//!
+//! The accelerations are the rates of the velocities at the stamp with the command held, so
+//! that a consumer sampling between two states extrapolates to second order: a velocity servo
+//! follows a new command within its lag, and a first-order guess from a state a publishing
+//! interval old reads the cart ahead or behind by tens of micrometres, enough to feed back.
 
 use embedded_can::Frame;
 
@@ -65,7 +71,7 @@ pub const fn rig_block_of(cob: CobId) -> Option<u8> {
 pub const LEN: usize = 64;
 
 /// The format version this crate writes and reads.
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 
 mod field {
     use core::ops::Range;
@@ -79,7 +85,8 @@ mod field {
     pub const VERSION: usize = 45;
     pub const RESERVED: Range<usize> = 46..48;
     pub const STAMP: Range<usize> = 48..56;
-    pub const RESERVED_TAIL: Range<usize> = 56..64;
+    pub const ACCELERATION_0: Range<usize> = 56..60;
+    pub const ACCELERATION_1: Range<usize> = 60..64;
 }
 
 /// Bits of [`PlantState::flags`].
@@ -106,6 +113,12 @@ fn f64_at(b: &[u8], r: core::ops::Range<usize>) -> f64 {
     let mut raw = [0; 8];
     raw.copy_from_slice(&b[r]);
     f64::from_le_bytes(raw)
+}
+
+fn f32_at(b: &[u8], r: core::ops::Range<usize>) -> f32 {
+    let mut raw = [0; 4];
+    raw.copy_from_slice(&b[r]);
+    f32::from_le_bytes(raw)
 }
 
 impl<T: AsRef<[u8]>> Packet<T> {
@@ -156,9 +169,16 @@ impl<T: AsRef<[u8]>> Packet<T> {
 
     /// Return the applied command.
     pub fn command(&self) -> f32 {
-        let mut raw = [0; 4];
-        raw.copy_from_slice(&self.buffer.as_ref()[field::COMMAND]);
-        f32::from_le_bytes(raw)
+        f32_at(self.buffer.as_ref(), field::COMMAND)
+    }
+
+    /// Return the two accelerations.
+    pub fn acceleration(&self) -> [f32; 2] {
+        let b = self.buffer.as_ref();
+        [
+            f32_at(b, field::ACCELERATION_0),
+            f32_at(b, field::ACCELERATION_1),
+        ]
     }
 
     /// Return the flags.
@@ -181,11 +201,7 @@ impl<T: AsRef<[u8]>> Packet<T> {
     /// Return the first non-zero reserved byte, if any.
     pub fn reserved_nonzero(&self) -> Option<u8> {
         let b = self.buffer.as_ref();
-        b[field::RESERVED]
-            .iter()
-            .chain(&b[field::RESERVED_TAIL])
-            .copied()
-            .find(|&x| x != 0)
+        b[field::RESERVED].iter().copied().find(|&x| x != 0)
     }
 }
 
@@ -214,6 +230,13 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
         self.buffer.as_mut()[field::COMMAND].copy_from_slice(&u.to_le_bytes());
     }
 
+    /// Set the accelerations.
+    pub fn set_acceleration(&mut self, a: [f32; 2]) {
+        let b = self.buffer.as_mut();
+        b[field::ACCELERATION_0].copy_from_slice(&a[0].to_le_bytes());
+        b[field::ACCELERATION_1].copy_from_slice(&a[1].to_le_bytes());
+    }
+
     /// Set the flags.
     pub fn set_flags(&mut self, flags: u8) {
         self.buffer.as_mut()[field::FLAGS] = flags;
@@ -229,7 +252,6 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
         let b = self.buffer.as_mut();
         b[field::VERSION] = version;
         b[field::RESERVED].fill(0);
-        b[field::RESERVED_TAIL].fill(0);
     }
 }
 
@@ -242,6 +264,8 @@ pub struct PlantState {
     pub position: [f64; 2],
     /// The time derivatives of `position`.
     pub velocity: [f64; 2],
+    /// The rates of `velocity` with `command` held.
+    pub acceleration: [f32; 2],
     /// The command applied to the plant at this step (V-equivalent, after saturation).
     pub command: f32,
     /// [`flags`] bits.
@@ -268,6 +292,7 @@ impl PlantState {
             time_s: packet.time_s(),
             position: packet.position(),
             velocity: packet.velocity(),
+            acceleration: packet.acceleration(),
             command: packet.command(),
             flags: packet.flags(),
             stamp_ns: packet.stamp_ns(),
@@ -275,6 +300,7 @@ impl PlantState {
         let finite = state.time_s.is_finite()
             && state.position.iter().all(|x| x.is_finite())
             && state.velocity.iter().all(|x| x.is_finite())
+            && state.acceleration.iter().all(|a| a.is_finite())
             && state.command.is_finite();
         if finite {
             Ok(state)
@@ -293,6 +319,7 @@ impl PlantState {
         packet.set_time_s(self.time_s);
         packet.set_position(self.position);
         packet.set_velocity(self.velocity);
+        packet.set_acceleration(self.acceleration);
         packet.set_command(self.command);
         packet.set_flags(self.flags);
         packet.set_version(VERSION);
@@ -339,7 +366,8 @@ mod test {
     use proptest::prelude::*;
 
     /// t = 1.5 s, x = 0.25 m, φ = −0.125 rad, ẋ = 2 m/s, φ̇ = −0.5 rad/s, u = 1.5 V,
-    /// flags = rotary | saturated, stamped 1.5 s + 1 ns after the clock's epoch.
+    /// flags = rotary | saturated, stamped 1.5 s + 1 ns after the clock's epoch,
+    /// accelerating at 3 m/s² and −0.25 rad/s².
     static STATE: [u8; 64] = [
         0, 0, 0, 0, 0, 0, 0xF8, 0x3F, // 1.5
         0, 0, 0, 0, 0, 0, 0xD0, 0x3F, // 0.25
@@ -347,9 +375,10 @@ mod test {
         0, 0, 0, 0, 0, 0, 0x00, 0x40, // 2.0
         0, 0, 0, 0, 0, 0, 0xE0, 0xBF, // -0.5
         0, 0, 0xC0, 0x3F, // 1.5f32
-        0x0C, 0x02, 0, 0, //
+        0x0C, 0x03, 0, 0, //
         0x01, 0x2F, 0x68, 0x59, 0, 0, 0, 0, // 1_500_000_001 ns
-        0, 0, 0, 0, 0, 0, 0, 0,
+        0, 0, 0x40, 0x40, // 3.0f32
+        0, 0, 0x80, 0xBE, // -0.25f32
     ];
 
     fn repr() -> PlantState {
@@ -357,6 +386,7 @@ mod test {
             time_s: 1.5,
             position: [0.25, -0.125],
             velocity: [2.0, -0.5],
+            acceleration: [3.0, -0.25],
             command: 1.5,
             flags: flags::ROTARY | flags::SATURATED,
             stamp_ns: 1_500_000_001,
@@ -370,6 +400,7 @@ mod test {
         assert_eq!(p.position(), [0.25, -0.125]);
         assert_eq!(p.velocity(), [2.0, -0.5]);
         assert_eq!(p.command(), 1.5);
+        assert_eq!(p.acceleration(), [3.0, -0.25]);
         assert_eq!(p.flags(), 0x0C);
         assert_eq!(p.version(), VERSION);
         assert_eq!(p.stamp_ns(), 1_500_000_001);
@@ -383,6 +414,7 @@ mod test {
         p.set_position([0.25, -0.125]);
         p.set_velocity([2.0, -0.5]);
         p.set_command(1.5);
+        p.set_acceleration([3.0, -0.25]);
         p.set_flags(0x0C);
         p.set_version(VERSION);
         p.set_stamp_ns(1_500_000_001);
@@ -428,7 +460,7 @@ mod test {
         let mut bad = STATE;
         bad[45] = 1;
         assert_eq!(PlantState::from_bytes(&bad), Err(Error::UnknownVersion(1)));
-        for (at, value) in [(47, 1), (56, 7), (63, 9)] {
+        for (at, value) in [(46, 7), (47, 1)] {
             let mut bad = STATE;
             bad[at] = value;
             assert_eq!(
@@ -438,6 +470,12 @@ mod test {
         }
         let mut nan = repr();
         nan.velocity[1] = f64::NAN;
+        assert_eq!(
+            PlantState::from_bytes(&nan.to_bytes()),
+            Err(Error::NonFinite)
+        );
+        let mut nan = repr();
+        nan.acceleration[0] = f32::NAN;
         assert_eq!(
             PlantState::from_bytes(&nan.to_bytes()),
             Err(Error::NonFinite)
@@ -454,8 +492,8 @@ mod test {
         #[test]
         fn round_trip(t in -1e9f64..1e9, p0 in any::<f64>(), p1 in -10f64..10.0,
                       v0 in -1e3f64..1e3, v1 in -1e3f64..1e3, u in -100f32..100.0, f in any::<u8>(),
-                      stamp_ns in any::<u64>()) {
-            let state = PlantState { time_s: t, position: [p0, p1], velocity: [v0, v1], command: u, flags: f, stamp_ns };
+                      stamp_ns in any::<u64>(), a0 in -1e4f32..1e4, a1 in -1e4f32..1e4) {
+            let state = PlantState { time_s: t, position: [p0, p1], velocity: [v0, v1], acceleration: [a0, a1], command: u, flags: f, stamp_ns };
             match PlantState::from_bytes(&state.to_bytes()) {
                 Ok(back) => prop_assert_eq!(back, state),
                 Err(e) => {

@@ -280,6 +280,7 @@ fn plant_link_dbc_decodes_the_plant_state() {
         time_s: 12.345,
         position: [-0.125, 0.031_25],
         velocity: [0.5, -2.75],
+        acceleration: [12.5, -0.375],
         command: -3.5,
         flags: plant_link::flags::ROTARY,
         stamp_ns: 1_765_000_123_456,
@@ -299,6 +300,9 @@ fn plant_link_dbc_decodes_the_plant_state() {
         f64::from(plant_link::VERSION)
     );
     assert_eq!(decode(&dbc, id, "Stamp", &data), 1_765_000_123_456.0);
+    for (signal, value) in [("Acceleration0", 12.5), ("Acceleration1", -0.375)] {
+        assert_eq!(decode(&dbc, id, signal, &data), value, "{signal}");
+    }
 }
 
 // --- EDS ---------------------------------------------------------------------------------------

@@ -309,6 +309,7 @@ mod test {
             time_s: 1.5,
             position: [0.1, 2f64.to_radians()],
             velocity: [0.01, 0.0],
+            acceleration: [0.0; 2],
             command: 0.5,
             flags: 0,
             stamp_ns: 0,

@@ -363,13 +363,19 @@ impl Mpc {
         &self.spec
     }
 
-    /// Build the solver, unless built: its setup (the symbolic factorisation of the program)
-    /// costs far more than a solve, tens of milliseconds on a slow host, so a loop prepares
-    /// before its first cycle. A clone prepares again. False if the solver cannot be built
-    /// (every solve then fails).
+    /// Build the solver, unless built, and solve once: the setup (the symbolic factorisation
+    /// of the program) costs far more than a solve, tens of milliseconds on a slow host, and
+    /// so does a first solve, which touches its memory and runs its code for the first time
+    /// (100 ms on a software-emulated VM, against 7 ms for the solves after it). A loop
+    /// prepares before its first cycle; the interior-point method starts every solve afresh,
+    /// so the solve here changes no later result. A clone prepares again. False if the solver
+    /// cannot be built (every solve then fails).
     pub fn prepare(&mut self) -> bool {
         if self.solver.is_none() {
             self.solver = self.build_solver();
+            if let Some(solver) = self.solver.as_mut() {
+                solver.solve();
+            }
         }
         self.solver.is_some()
     }

@@ -213,6 +213,13 @@ impl CartPlant {
         };
     }
 
+    /// The rate of the state now with command `u` held: the derivative the next step starts
+    /// from, the servo's offset and the end stops included.
+    pub fn derivative(&self, u: f64) -> State {
+        self.params
+            .derivative_with_bias(&self.state, u, self.command_bias)
+    }
+
     /// The parameters.
     pub fn params(&self) -> &CartParams {
         &self.params

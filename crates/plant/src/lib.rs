@@ -127,6 +127,14 @@ impl Plant {
         }
     }
 
+    /// The rate of the state now with `input` held (document order, SI units).
+    pub fn derivative(&self, input: f64) -> State {
+        match self {
+            Plant::Cart(p) => p.derivative(input),
+            Plant::Rotary(p) => p.derivative(input),
+        }
+    }
+
     /// The pendulum angle from upright, in rad.
     pub fn pendulum_angle_rad(&self) -> f64 {
         match self {
@@ -249,6 +257,15 @@ impl Simulator {
     /// The plant.
     pub fn plant(&self) -> &Plant {
         &self.plant
+    }
+
+    /// The rate of the plant's state now with `input` held: zero while the hand holds it.
+    pub fn derivative(&self, input: f64) -> State {
+        if self.is_released() {
+            self.plant.derivative(input)
+        } else {
+            [0.0; STATE_DIM]
+        }
     }
 
     /// The plant, mutably (to change a parameter or inject a disturbance).

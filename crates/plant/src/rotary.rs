@@ -571,17 +571,36 @@ impl RotaryPlant {
         }
     }
 
+    /// The rate of the state now with `volts` held: the derivative the next step starts
+    /// from, static friction included.
+    pub fn derivative(&self, volts: f64) -> State {
+        let p = &self.params;
+        let friction = p.friction_torque_n_m();
+        if friction <= 0.0 {
+            return p.derivative(&self.state, volts);
+        }
+        match self.sliding_direction(volts, friction) {
+            None => p.derivative_arm_held(&self.state),
+            Some(direction) => p.derivative_with(&self.state, volts, -friction * direction),
+        }
+    }
+
+    /// With static friction: the sign of the arm's motion over the next step, or `None`
+    /// while friction holds it.
+    fn sliding_direction(&self, volts: f64, friction: f64) -> Option<f64> {
+        if self.stuck {
+            let drive = self.params.holding_torque(&self.state, volts);
+            (drive.abs() > friction).then(|| drive.signum())
+        } else {
+            Some(self.state[2].signum())
+        }
+    }
+
     fn step_with_friction(&mut self, volts: f64, h: f64, friction: f64) {
         let p = self.params;
-        let direction = if self.stuck {
-            let drive = p.holding_torque(&self.state, volts);
-            if drive.abs() <= friction {
-                self.state = rk4_step(|s| p.derivative_arm_held(s), &self.state, h);
-                return;
-            }
-            drive.signum()
-        } else {
-            self.state[2].signum()
+        let Some(direction) = self.sliding_direction(volts, friction) else {
+            self.state = rk4_step(|s| p.derivative_arm_held(s), &self.state, h);
+            return;
         };
         self.stuck = false;
         let next = rk4_step(

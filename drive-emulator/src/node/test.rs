@@ -1101,3 +1101,53 @@ fn vendor_factory_sends_the_statusword_on_change_and_the_actuals_on_a_timer() {
     bench.run_for(ms(20));
     assert!((bench.node.demand() - 0.02).abs() < 1e-12);
 }
+
+#[test]
+fn decimated_states_come_out_just_before_each_sync_with_the_servo_acceleration() {
+    let mut config = rig::Config::default();
+    config.drive.plant_state_every = 10;
+    let cart = config.plant.cart;
+    let mut bench = Bench::new(&config);
+    bench.enable();
+    // SYNCs 3.7 ms off the drive's own 10 ms grid; the command reverses at every one.
+    bench.run_until(Duration::from_micros(3_700));
+    let mut published = Vec::new();
+    for k in 0..20 {
+        let sync_at = bench.now;
+        bench.sync();
+        bench.rpdo(0x000F, if k % 2 == 0 { 50_000 } else { -50_000 });
+        let from = bench.plant_link.len();
+        bench.run_for(ms(10));
+        published.extend(bench.plant_link[from..].iter().map(|s| (sync_at, *s)));
+    }
+    // From the first SYNC on, one state per period, 2 whole steps before the step the next
+    // SYNC falls in (2.7 ms before it here).
+    assert_eq!(published.len(), 20, "{published:?}");
+    let mut accelerating = 0;
+    for (sync_at, state) in &published {
+        let before_next_sync = sync_at.as_secs_f64() + 10e-3 - state.time_s;
+        assert!(
+            (2.0e-3..3.0e-3).contains(&before_next_sync),
+            "state at {:.4} s, next SYNC at {:.4} s",
+            state.time_s,
+            sync_at.as_secs_f64() + 10e-3
+        );
+        // The servo's acceleration under the command it was following: (K·u − v)/T.
+        let servo = (cart.servo_gain * f64::from(state.command) - state.velocity[0])
+            / cart.servo_time_constant_s;
+        let published = f64::from(state.acceleration[0]);
+        assert!(
+            (published - servo).abs() <= 1e-4 * servo.abs().max(1.0),
+            "published {published} m/s², servo {servo} m/s²"
+        );
+        // The first period still holds the command 0: CSV applies a target at the next SYNC.
+        if state.command != 0.0 {
+            assert!(
+                servo.abs() > 1.0,
+                "the servo is still accelerating: {state:?}"
+            );
+            accelerating += 1;
+        }
+    }
+    assert_eq!(accelerating, 19);
+}
