@@ -230,7 +230,17 @@ impl Rig {
         subcommand: Option<&str>,
         plant_link: bool,
     ) -> Command {
-        let mut command = program_command(program);
+        self.with_rig_args(program_command(program), control, subcommand, plant_link)
+    }
+
+    /// `command` with the rig's arguments and environment.
+    fn with_rig_args(
+        &self,
+        mut command: Command,
+        control: &str,
+        subcommand: Option<&str>,
+        plant_link: bool,
+    ) -> Command {
         if let Some(subcommand) = subcommand {
             command.arg(subcommand);
         }
@@ -321,6 +331,20 @@ impl Rig {
     pub fn start_controller(&mut self) {
         let mut command = self.command(CONTROLLER, Some("run"), false);
         command.args(&self.spec.controller_args);
+        self.launch(CONTROLLER, command);
+    }
+
+    /// Start (or restart) `controller run` at normal scheduling, whatever priority the suite
+    /// gives its programs ([`crate::env::program`]), with `args` after the spec's: to measure
+    /// the loop's own `--realtime` against no real-time scheduling at all.
+    pub fn start_controller_unprioritised(&mut self, args: &[&str]) {
+        let mut command = self.with_rig_args(
+            Command::new(bin(CONTROLLER)),
+            &self.spec.control,
+            Some("run"),
+            false,
+        );
+        command.args(&self.spec.controller_args).args(args);
         self.launch(CONTROLLER, command);
     }
 

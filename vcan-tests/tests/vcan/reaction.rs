@@ -1,14 +1,16 @@
 //! The loop at the floor: the controller's reaction (the receive timestamp of a cycle's last
 //! encoder frame to its command on the bus) and its SYNC timing, against a minimal loop on a
 //! blocking raw socket doing the same decode, multiply and encode (`floor-loop`), alternating
-//! in one run on the same emulators. A benchmark: it prints the figures and judges only that
-//! each loop ran; the ratio moves with the host's load.
+//! in one run on the same emulators. Then the loop's own real-time scheduling
+//! (`controller run --realtime`) against none, each beside a CPU hog per CPU. A benchmark: it
+//! prints the figures and judges only that each loop ran; the ratios move with the host's load.
 
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use vcan_tests::candump::Log;
 use vcan_tests::canopen::{DriveStatus, SYNC};
-use vcan_tests::env::program;
+use vcan_tests::env::{program, tool};
 use vcan_tests::process::run_ok;
 use vcan_tests::rig::{self, CONTROLLER, Rig, RigSpec};
 
@@ -17,6 +19,79 @@ use crate::util::quantiles;
 /// How long each loop runs per round.
 const RUN: Duration = Duration::from_secs(15);
 const ROUNDS: usize = 2;
+
+/// The loops measured, by name.
+const CONTROLLER_LOOP: &str = "controller";
+const FLOOR_LOOP: &str = "floor-loop";
+const LOADED: &str = "controller, normal scheduling, CPU hogs";
+const LOADED_REALTIME: &str = "controller --realtime 20, CPU hogs";
+
+/// A busy process per CPU at normal scheduling: a loaded host, where the loop's scheduling
+/// class decides when it runs. Killed when dropped.
+struct Hogs(Vec<Child>);
+
+impl Hogs {
+    fn start() -> Hogs {
+        let cpus = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Hogs(
+            (0..cpus)
+                .map(|_| {
+                    Command::new(tool("yes"))
+                        .stdout(Stdio::null())
+                        .spawn()
+                        .expect("start `yes`")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        for hog in &mut self.0 {
+            let _ = hog.kill();
+            let _ = hog.wait();
+        }
+    }
+}
+
+/// Start a controller with `start`, wait for its drive to be enabled, let it run [`RUN`] and
+/// stop it: the window it balanced in.
+fn controller_window(rig: &mut Rig, start: impl FnOnce(&mut Rig)) -> (Duration, Duration) {
+    let nodes = rig.spec.nodes;
+    let started = rig::wall_now();
+    start(rig);
+    // This start's enabling (the log still holds the earlier ones').
+    let enabled_since = |log: &Log| {
+        log.with_id(nodes.drive_tpdo1())
+            .filter(|r| r.time > started)
+            .find(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
+            .map(|r| r.time)
+    };
+    let log = rig.wait_for(rig::BOOT_TIMEOUT, "operation enabled", |log| {
+        enabled_since(log).is_some()
+    });
+    let from = enabled_since(&log).expect("operation enabled");
+    // A benchmark: a controller that safe-stops in a guest stall ends its window early, and
+    // the cycles it ran still count.
+    rig.hold(RUN, &[]);
+    let to = rig::wall_now();
+    let controller = rig.proc(CONTROLLER);
+    controller.stop(Duration::from_secs(10));
+    for line in controller.stderr_text().lines() {
+        if line.contains("real-time") || line.starts_with("controller: stopped") {
+            eprintln!("[reaction]   {line}");
+        }
+    }
+    (from, to)
+}
+
+/// A fresh plant, upright: the pendulum fell when the last loop stopped.
+fn restart_emulators(rig: &mut Rig) {
+    rig.start_drive();
+    rig.start_encoders();
+    std::thread::sleep(Duration::from_millis(500));
+}
 
 /// Per-cycle figures of one window of the log, µs.
 #[derive(Debug, Default)]
@@ -72,33 +147,14 @@ vcan_test!(
         rig.start_drive();
         rig.start_encoders();
         let nodes = rig.spec.nodes;
+        // (loop, round, window, whether it must have run the whole window)
         let mut windows = Vec::new();
         for round in 0..ROUNDS {
             if round > 0 {
-                // The pendulum fell when the last controller stopped: a fresh plant, upright.
-                rig.start_drive();
-                rig.start_encoders();
-                std::thread::sleep(Duration::from_millis(500));
+                restart_emulators(&mut rig);
             }
-            let started = rig::wall_now();
-            rig.start_controller();
-            // This round's enabling (the log still holds the last round's).
-            let enabled_since = |log: &Log| {
-                log.with_id(nodes.drive_tpdo1())
-                    .filter(|r| r.time > started)
-                    .find(|r| DriveStatus::decode(r).is_some_and(|s| s.operation_enabled()))
-                    .map(|r| r.time)
-            };
-            let log = rig.wait_for(rig::BOOT_TIMEOUT, "operation enabled", |log| {
-                enabled_since(log).is_some()
-            });
-            let from = enabled_since(&log).expect("operation enabled");
-            // A benchmark: a controller that safe-stops in a guest stall ends its window
-            // early, and the cycles it ran still count.
-            rig.hold(RUN, &[]);
-            let to = rig::wall_now();
-            rig.proc(CONTROLLER).stop(Duration::from_secs(10));
-            windows.push(("controller", round, from, to));
+            let (from, to) = controller_window(&mut rig, Rig::start_controller);
+            windows.push((CONTROLLER_LOOP, round, from, to, true));
 
             std::thread::sleep(Duration::from_millis(500));
             let mut floor = program("floor-loop");
@@ -108,11 +164,24 @@ vcan_test!(
             let out = run_ok(floor, RUN + Duration::from_secs(30));
             let to = rig::wall_now();
             eprintln!("[reaction] round {round}: {}", out.trim());
-            windows.push(("floor-loop", round, from, to));
+            windows.push((FLOOR_LOOP, round, from, to, true));
+        }
+        // The loop's own real-time scheduling against none, on a loaded host. Without it the
+        // loop may safe-stop: its cycles until then count, and nothing is judged.
+        for (name, args) in [
+            (LOADED, &[][..]),
+            (LOADED_REALTIME, &["--realtime", "20"][..]),
+        ] {
+            restart_emulators(&mut rig);
+            let hogs = Hogs::start();
+            let (from, to) =
+                controller_window(&mut rig, |rig| rig.start_controller_unprioritised(args));
+            drop(hogs);
+            windows.push((name, 0, from, to, name == LOADED_REALTIME));
         }
         let recording = rig.stop();
         let mut by_loop: std::collections::BTreeMap<&str, Figures> = Default::default();
-        for (name, round, from, to) in windows {
+        for (name, round, from, to, must_run) in windows {
             let f = figures(&recording.control, &nodes, from, to);
             eprintln!(
                 "[reaction] round {round} {name}: {} cycles with a reaction, {} SYNC intervals",
@@ -120,7 +189,7 @@ vcan_test!(
                 f.sync_error.len()
             );
             assert!(
-                f.reaction.len() > 100,
+                !must_run || f.reaction.len() > 100,
                 "{name} round {round}: only {} cycles measured",
                 f.reaction.len()
             );
@@ -128,22 +197,29 @@ vcan_test!(
             all.reaction.extend(f.reaction);
             all.sync_error.extend(f.sync_error);
         }
-        let mut rows = Vec::new();
+        let mut rows = std::collections::BTreeMap::new();
         for (name, f) in &mut by_loop {
+            if f.reaction.is_empty() {
+                eprintln!("[reaction] {name}: no cycle measured");
+                continue;
+            }
             let reaction = quantiles(&mut f.reaction);
             let sync = quantiles(&mut f.sync_error);
             eprintln!(
-                "[reaction] {name:10}: reaction p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
+                "[reaction] {name}: reaction p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; \
                  SYNC interval error p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
                 reaction.0, reaction.1, reaction.2, sync.0, sync.1, sync.2
             );
-            rows.push(reaction);
+            rows.insert(*name, reaction);
         }
-        let (controller, floor) = (rows[0], rows[1]);
-        eprintln!(
-            "[reaction] controller / floor: p50 {:.2}×, p99 {:.2}×",
-            controller.0 / floor.0,
-            controller.1 / floor.1
-        );
+        for (over, under) in [(CONTROLLER_LOOP, FLOOR_LOOP), (LOADED, LOADED_REALTIME)] {
+            if let (Some(a), Some(b)) = (rows.get(over), rows.get(under)) {
+                eprintln!(
+                    "[reaction] {over} / {under}: p50 {:.2}×, p99 {:.2}×",
+                    a.0 / b.0,
+                    a.1 / b.1
+                );
+            }
+        }
     }
 );
