@@ -20,7 +20,18 @@
 //!
 //! Three runs after all three: T 24.46, 23.72 and 24.88 ms (−2.2, −5.1, −0.5 %), dead time
 //! 9.8–10.7 ms, K 0.7995–0.8001, demand offset 20.00–20.01 mm/s, l 0.29999–0.30005 m, both
-//! signs right every time.
+//! signs right every time; four later runs T 24.45–24.51 ms.
+//!
+//! What is left of T's shortfall is the drive emulator's: it applies a SYNC's target from the
+//! start of the 1 ms physics step the SYNC falls in, up to a step early, and SYNCs fall
+//! anywhere in a step here. A drive that takes the old target up to the SYNC's instant and
+//! the new one after (the step split at it) gave T 25.02 ms, K 0.79999, l 0.30002 m. In
+//! virtual time the SYNC reaches the drive some 50 µs after the step's start, so that drive
+//! moves every simulated figure too; it is not in.
+//!
+//! The overlay run needs the plant link's states timed just before each SYNC and read to
+//! second order (see `vcan-tests/vm.toml`): with states up to 10 ms old read to first order,
+//! the identified loop (T = 25 ms) oscillated at half the sample rate and lost the pendulum.
 
 use std::time::Duration;
 
