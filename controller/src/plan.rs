@@ -12,7 +12,9 @@ use protocol::cia402::ModeOfOperation;
 use protocol::od::Index;
 use rig::{DriveMode, PlantKind};
 
-use crate::control::estimator::{Bias, Estimator, FiniteDifference, Kalman, Layout};
+use crate::control::estimator::{
+    Bias, Estimator, FiniteDifference, Kalman, Layout, NonlinearPrediction, PlantModel,
+};
 use crate::control::law::{Gains, Law, Predictive};
 
 /// Everything the loop needs that follows from the configuration.
@@ -238,14 +240,25 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
                     variance_per_sample: drift * drift,
                 }),
             ];
-            Estimator::Kalman(Kalman::design(
-                &discrete.f,
-                &discrete.g,
-                &discrete.c,
-                &qn,
-                &rn,
-                &bias,
-            )?)
+            let filter = Kalman::design(&discrete.f, &discrete.g, &discrete.c, &qn, &rn, &bias)?;
+            if c.nonlinear_prediction {
+                let model = match config.plant.kind {
+                    PlantKind::Cart => PlantModel::Cart(config.plant.cart),
+                    PlantKind::Rotary => PlantModel::Rotary(config.plant.rotary.params()),
+                };
+                let prediction = NonlinearPrediction::new(model, ts);
+                Estimator::Kalman(filter.with_nonlinear_prediction(prediction).ok_or_else(
+                    || design::DesignError::Dimension {
+                        what: "nonlinear prediction: plant states".to_string(),
+                        expected_rows: plant::STATE_DIM,
+                        expected_cols: 1,
+                        rows: n,
+                        cols: 1,
+                    },
+                )?)
+            } else {
+                Estimator::Kalman(filter)
+            }
         }
     };
     let scaling = &config.catalogue.scaling;

@@ -52,6 +52,51 @@ pub struct Kalman {
     measured: DVector<f64>,
     innovation: DVector<f64>,
     correction: DVector<f64>,
+    /// The prediction with the plant's nonlinear model instead of (F, G), if set.
+    nonlinear: Option<NonlinearPrediction>,
+}
+
+/// A plant's nonlinear model, integrated over one sample for the filter's prediction
+/// ([`Kalman::with_nonlinear_prediction`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NonlinearPrediction {
+    model: PlantModel,
+    steps: usize,
+    step_s: f64,
+}
+
+/// The parameters of the plant the controller models.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlantModel {
+    /// Document 000's cart.
+    Cart(plant::CartParams),
+    /// Document 001's rotary pendulum.
+    Rotary(plant::RotaryParams),
+}
+
+impl NonlinearPrediction {
+    /// `model` integrated over `sample_period_s` in equal RK4 steps of at most 1 ms.
+    pub fn new(model: PlantModel, sample_period_s: f64) -> Self {
+        let steps = (sample_period_s / 1e-3).ceil().clamp(1.0, 1000.0) as usize;
+        NonlinearPrediction {
+            model,
+            steps,
+            step_s: sample_period_s / steps as f64,
+        }
+    }
+
+    /// The plant state one sample after `x` with the command `u` held (the model's end
+    /// stops, saturation and friction included).
+    pub fn predict(&self, x: &plant::State, u: f64) -> plant::State {
+        let mut plant = match self.model {
+            PlantModel::Cart(p) => plant::Plant::Cart(plant::CartPlant::new(p, *x)),
+            PlantModel::Rotary(p) => plant::Plant::Rotary(plant::RotaryPlant::new(p, *x)),
+        };
+        for _ in 0..self.steps {
+            plant.step(u, self.step_s);
+        }
+        plant.state()
+    }
 }
 
 /// A constant bias on one measured output, estimated by the Kalman filter as a random walk.
@@ -92,6 +137,7 @@ impl Kalman {
             measured: DVector::zeros(p),
             innovation: DVector::zeros(p),
             correction: DVector::zeros(n),
+            nonlinear: None,
         }
     }
 
@@ -164,6 +210,13 @@ impl Kalman {
         for (x, g) in self.predicted.iter_mut().zip(self.g.iter()) {
             *x += g * u_previous;
         }
+        if let Some(nonlinear) = &self.nonlinear {
+            // The plant's states by its nonlinear model; the bias states as F has them.
+            let mut x = [0.0; plant::STATE_DIM];
+            x.copy_from_slice(&self.state.as_slice()[..plant::STATE_DIM]);
+            let next = nonlinear.predict(&x, u_previous);
+            self.predicted.as_mut_slice()[..plant::STATE_DIM].copy_from_slice(&next);
+        }
         // x̂ = x̄ + M·(y − C·x̄)
         self.measured.gemv(1.0, &self.c, &self.predicted, 0.0);
         for ((e, y), c) in self.innovation.iter_mut().zip(y).zip(self.measured.iter()) {
@@ -180,6 +233,21 @@ impl Kalman {
         }
         self.estimate.copy_from(&self.state.rows(0, n));
         &self.estimate
+    }
+
+    /// This filter predicting with `nonlinear` instead of its linear model; the gain stays.
+    ///
+    /// The linear prediction is the model linearised upright: 30° off, sin φ is 4.5 % below
+    /// φ and the cart's pull on the pendulum (cos φ) 13 % below its upright value, and the
+    /// filter's estimate of a falling pendulum lags the fall. `None` for a filter whose plant
+    /// has not the four states of the plants' models.
+    #[must_use]
+    pub fn with_nonlinear_prediction(mut self, nonlinear: NonlinearPrediction) -> Option<Self> {
+        if self.estimate.len() != plant::STATE_DIM {
+            return None;
+        }
+        self.nonlinear = Some(nonlinear);
+        Some(self)
     }
 
     /// Continue from the plant state `estimate` (e.g. when another estimator handed over);
@@ -264,6 +332,43 @@ impl Estimator {
 #[cfg(test)]
 mod test {
     use super::*;
+
+    /// A cart pendulum let go at 30° with the cart held (command 0), measured exactly every
+    /// 10 ms: the filter that predicts with the nonlinear model follows the fall, the linear
+    /// one lags it.
+    #[test]
+    fn the_nonlinear_prediction_follows_a_pendulum_falling_from_30_degrees() {
+        let worst_rate_error = |nonlinear: bool| -> f64 {
+            let mut config = rig::Config::default();
+            config.controller.nonlinear_prediction = nonlinear;
+            let plan = crate::plan::plan(&config).unwrap();
+            let Estimator::Kalman(mut filter) = plan.estimator else {
+                panic!("the default estimator is the Kalman filter");
+            };
+            let truth = NonlinearPrediction::new(PlantModel::Cart(config.plant.cart), 1e-3);
+            let mut x = [0.0, 0.0, 30f64.to_radians(), 0.0];
+            filter.set_estimate(&DVector::from_column_slice(&x));
+            let mut worst: f64 = 0.0;
+            for _ in 0..15 {
+                for _ in 0..10 {
+                    x = truth.predict(&x, 0.0);
+                }
+                let estimate = filter.update(&[x[0], x[2]], 0.0);
+                worst = worst.max((estimate[3] - x[3]).abs());
+            }
+            assert!(
+                x[2] > 45f64.to_radians(),
+                "it fell: {:.1}°",
+                x[2].to_degrees()
+            );
+            worst
+        };
+        let (linear, nonlinear) = (worst_rate_error(false), worst_rate_error(true));
+        assert!(
+            nonlinear < 0.2 * linear,
+            "angular rate off by {nonlinear:.4} rad/s (nonlinear) against {linear:.4} rad/s"
+        );
+    }
 
     #[test]
     fn finite_differences_follow_a_ramp() {

@@ -576,6 +576,12 @@ pub struct ControllerConfig {
     /// per sample, in counts (0: no bias state; absent: the plant's default, none on the cart,
     /// 0.3 on the rotary plant).
     pub angle_bias_counts: Option<f64>,
+    /// The Kalman filter predicts each sample with the plant's nonlinear model (integrated
+    /// over the sample with the command that acted) instead of the linearised one; its gain
+    /// stays the steady-state one. Far from upright the linear prediction is off: with it
+    /// the cart is recovered from 31.6° (LQR) and 30.6° (MPC), with the nonlinear one from
+    /// 36.2° and 38.4° (`controller study roa --u-max 10 --no-kicks`). Off by default.
+    pub nonlinear_prediction: bool,
     /// Balancing law.
     pub law: Law,
     /// The model predictive law's horizon, budget and constraints.
@@ -618,6 +624,7 @@ impl Default for ControllerConfig {
             gain: Vec::new(),
             estimator: Estimator::Kalman,
             angle_bias_counts: None,
+            nonlinear_prediction: false,
             law: Law::Lqr,
             mpc: MpcConfig::default(),
             integral: false,

@@ -44,6 +44,10 @@ pub struct Args {
     /// Estimator: `kalman` or `fd` (finite differences).
     #[arg(long, value_parser = ["kalman", "fd"])]
     pub estimator: Option<String>,
+    /// The Kalman filter predicts with the plant's nonlinear model
+    /// (`controller.nonlinear_prediction`).
+    #[arg(long)]
+    pub nonlinear_prediction: bool,
     /// Integral action on the position (LQI).
     #[arg(long)]
     pub integral: bool,
@@ -153,6 +157,7 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
         Some("kalman") => config.controller.estimator = rig::Estimator::Kalman,
         _ => {}
     }
+    config.controller.nonlinear_prediction |= args.nonlinear_prediction;
     if args.integral {
         config.controller.integral = true;
     }

@@ -138,6 +138,10 @@ pub struct RoaArgs {
     /// `controller.estimator`.
     #[arg(long, value_parser = ["kalman", "fd"])]
     pub estimator: Option<String>,
+    /// The Kalman filter predicts with the plant's nonlinear model
+    /// (`controller.nonlinear_prediction`).
+    #[arg(long)]
+    pub nonlinear_prediction: bool,
     /// Saturation levels ±U_max, in V (comma-separated).
     #[arg(
         long,
@@ -458,6 +462,7 @@ fn roa(args: RoaArgs) -> Result<String, Failure> {
             rig::Estimator::Kalman
         };
     }
+    base.controller.nonlinear_prediction |= args.nonlinear_prediction;
     let options = RoaOptions {
         plant: plant(&args.plant),
         law: if args.law == "mpc" {
