@@ -20,7 +20,7 @@
 //!
 //! Three runs after all three: T 24.46, 23.72 and 24.88 ms (−2.2, −5.1, −0.5 %), dead time
 //! 9.8–10.7 ms, K 0.7995–0.8001, demand offset 20.00–20.01 mm/s, l 0.29999–0.30005 m, both
-//! signs right every time; four later runs T 24.45–24.51 ms.
+//! signs right every time; five later runs T 24.47–25.07 ms.
 //!
 //! What is left of T's shortfall is the drive emulator's: it applies a SYNC's target from the
 //! start of the 1 ms physics step the SYNC falls in, up to a step early, and SYNCs fall
