@@ -20,7 +20,7 @@
 //!
 //! Three runs after all three: T 24.46, 23.72 and 24.88 ms (−2.2, −5.1, −0.5 %), dead time
 //! 9.8–10.7 ms, K 0.7995–0.8001, demand offset 20.00–20.01 mm/s, l 0.29999–0.30005 m, both
-//! signs right every time; five later runs T 24.47–25.07 ms.
+//! signs right every time; seven later runs T 24.47–25.53 ms (−2.1 to +2.1 %), judged to 5 %.
 //!
 //! What is left of T's shortfall is the drive emulator's: it applies a SYNC's target from the
 //! start of the 1 ms physics step the SYNC falls in, up to a step early, and SYNCs fall
@@ -155,18 +155,9 @@ vcan_test!(
             eprintln!("[identify] {what}: identified {got:.5}, truth {want:.5}");
         }
         let relative = |got: f64, want: f64| ((got - want) / want).abs();
-        // Inside the software-emulated VM T came out 0.5–5.1 % short in three runs (the
-        // module's note): there it gets 10 %; elsewhere the 5 % the other values get
-        // everywhere.
-        let t_tolerance = if std::env::var_os(vcan_tests::env::IN_VM_VAR).is_some() {
-            0.1
-        } else {
-            0.05
-        };
         assert!(
-            relative(time_constant, TRUE_TIME_CONSTANT_S) <= t_tolerance,
-            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±{} %)",
-            t_tolerance * 100.0
+            relative(time_constant, TRUE_TIME_CONSTANT_S) <= 0.05,
+            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±5 %)"
         );
         assert!(
             relative(gain, TRUE_GAIN) <= 0.05,
