@@ -334,28 +334,30 @@ mod test {
     use super::*;
 
     /// A cart pendulum let go at 30° with the cart held (command 0), measured exactly every
-    /// 10 ms: the filter that predicts with the nonlinear model follows the fall, the linear
-    /// one lags it.
+    /// 10 ms from the rig's own simulator (the emulated drive's physics): the filter that
+    /// predicts with the nonlinear model follows the fall, the linear one lags it.
     #[test]
     fn the_nonlinear_prediction_follows_a_pendulum_falling_from_30_degrees() {
         let worst_rate_error = |nonlinear: bool| -> f64 {
             let mut config = rig::Config::default();
             config.controller.nonlinear_prediction = nonlinear;
+            config.scenario.initial_angle_deg = 30.0;
             let plan = crate::plan::plan(&config).unwrap();
             let Estimator::Kalman(mut filter) = plan.estimator else {
                 panic!("the default estimator is the Kalman filter");
             };
-            let truth = NonlinearPrediction::new(PlantModel::Cart(config.plant.cart), 1e-3);
-            let mut x = [0.0, 0.0, 30f64.to_radians(), 0.0];
-            filter.set_estimate(&DVector::from_column_slice(&x));
+            let mut truth = config.simulator();
+            truth.release();
+            let state = |sim: &plant::Simulator| sim.plant().state();
+            filter.set_estimate(&DVector::from_column_slice(&state(&truth)));
             let mut worst: f64 = 0.0;
-            for _ in 0..15 {
-                for _ in 0..10 {
-                    x = truth.predict(&x, 0.0);
-                }
+            for k in 1..=15 {
+                truth.advance_to(f64::from(k) * 0.01, 0.0);
+                let x = state(&truth);
                 let estimate = filter.update(&[x[0], x[2]], 0.0);
                 worst = worst.max((estimate[3] - x[3]).abs());
             }
+            let x = state(&truth);
             assert!(
                 x[2] > 45f64.to_radians(),
                 "it fell: {:.1}°",
