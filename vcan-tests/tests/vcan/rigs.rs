@@ -11,10 +11,12 @@ use vcan_tests::rig::{self, DRIVE, ENCODERS, RIG_CONTROLLERS, Rig, RigSpec};
 
 /// Five rig programs and two candumps share the emulated guest's two CPUs, and a controller or
 /// an emulator stalls for longer than the suite's profile forgives (drives took a controller
-/// silent for 10 periods for a dead one, EMCY 0x8250): the drives wait 50 periods for a
-/// command, the controllers 8 cycles for an encoder.
-const STALL_TOLERANT: &str =
-    "[timing]\nrpdo_timeout_periods = 50\n[controller]\nstale_cycles = 8\n";
+/// silent for 10 periods for a dead one, EMCY 0x8250; a controller lost an encoder whose
+/// heartbeats, from the emulator serving six encoders, came 382 ms apart while its TPDOs kept
+/// coming): the drives wait 50 periods for a command, the controllers 8 cycles for an encoder,
+/// every consumer 1 s for a heartbeat.
+const STALL_TOLERANT: &str = "[timing]\nrpdo_timeout_periods = 50\nheartbeat_timeout_ms = 1000\n\
+                              [controller]\nstale_cycles = 8\n";
 
 use crate::util::{assert_exit, assert_final_cart, assert_peak_angle};
 
