@@ -55,8 +55,11 @@ pub async fn run<B: Bus>(
         iface: bus.name().to_string(),
         source,
     };
-    bus.set_filters(&filters(&config.catalogue))
-        .map_err(|e| bus_error(&bus, e))?;
+    bus.set_filters(&filters(
+        &config.catalogue,
+        config.controller.position_source,
+    ))
+    .map_err(|e| bus_error(&bus, e))?;
     let mut master = Master::<Frame>::new(config, plan, options, bus.name());
     // Polled on every turn of the loop; behind the gate only after it woke the task.
     let shutdown = pin!(shutdown);

@@ -106,15 +106,19 @@ impl RxCounters {
 }
 
 /// Kernel receive filters for exactly what the controller consumes: the drive's and encoders'
-/// TPDOs, their SDO responses, heartbeats and emergencies.
-pub fn filters(cat: &Catalogue) -> Vec<bus::Filter> {
+/// TPDOs, their SDO responses, heartbeats and emergencies. The drive's position (TPDO2) only
+/// where it is the cart's position (`position_source`): else the kernel keeps it from the
+/// controller, which spares the loop a wake-up per cycle.
+pub fn filters(cat: &Catalogue, position_source: rig::PositionSource) -> Vec<bus::Filter> {
     let n = &cat.nodes;
     let mut ids = vec![
         cat.drive_tpdo1_cob_id(),
-        cat.drive_tpdo2_cob_id(),
         cat.cart_encoder_tpdo1_cob_id(),
         cat.pendulum_encoder_tpdo1_cob_id(),
     ];
+    if position_source == rig::PositionSource::Drive {
+        ids.push(cat.drive_tpdo2_cob_id());
+    }
     for node in [n.drive, n.cart_encoder, n.pendulum_encoder] {
         ids.extend([
             protocol::CobId::sdo_tx(node),
@@ -160,5 +164,20 @@ mod test {
         assert_eq!(table.observe(ms(7), &heartbeat(9, NmtState::BootUp)), None);
         assert_eq!(table.first_silent(ms(105), ms(100)), None);
         assert_eq!(table.first_silent(ms(106), ms(100)), Some(id(1)));
+    }
+
+    #[test]
+    fn the_drives_position_is_received_only_where_it_is_the_carts() {
+        let cat = rig::Config::default().catalogue;
+        let tpdo2 = bus::Filter::standard(cat.drive_tpdo2_cob_id().raw());
+        for (source, wanted) in [
+            (rig::PositionSource::Encoder, false),
+            (rig::PositionSource::Drive, true),
+        ] {
+            let list = filters(&cat, source);
+            assert_eq!(list.contains(&tpdo2), wanted, "{source:?}");
+            // The rest is the same either way: TPDO1s, SDO responses, heartbeats, EMCYs.
+            assert_eq!(list.len(), 12 + usize::from(wanted), "{source:?}");
+        }
     }
 }

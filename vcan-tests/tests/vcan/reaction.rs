@@ -2,16 +2,17 @@
 //! encoder frame to its command on the bus) and its SYNC timing, against a minimal loop on a
 //! blocking raw socket doing the same decode, multiply and encode (`floor-loop`), alternating
 //! in one run on the same emulators. Then the loop's own real-time scheduling
-//! (`controller run --realtime`) against none, each beside a CPU hog per CPU. A benchmark: it
-//! prints the figures and judges only that each loop ran; the ratios move with the host's load.
+//! (`controller run --realtime`) against none, each beside a CPU hog per CPU. For each loop it
+//! also prints what the kernel counted for the process per cycle: CPU time and context switches
+//! (a loop wakes once per switch). A benchmark: it prints the figures and judges only that each
+//! loop ran; the ratios move with the host's load.
 
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use vcan_tests::candump::Log;
 use vcan_tests::canopen::{DriveStatus, SYNC};
 use vcan_tests::env::{program, tool};
-use vcan_tests::process::run_ok;
 use vcan_tests::rig::{self, CONTROLLER, Rig, RigSpec};
 
 use crate::util::quantiles;
@@ -55,9 +56,59 @@ impl Drop for Hogs {
     }
 }
 
+/// What the kernel counts for a process, summed over its threads: time on a CPU and context
+/// switches (each wake-up from a blocking wait is one).
+#[derive(Debug, Clone, Copy, Default)]
+struct Usage {
+    cpu: Duration,
+    switches: u64,
+}
+
+impl Usage {
+    /// From `/proc/PID/task/*/{schedstat,status}` (None: not readable, the process gone).
+    fn of(pid: u32) -> Option<Usage> {
+        let mut usage = Usage::default();
+        for task in std::fs::read_dir(format!("/proc/{pid}/task")).ok()? {
+            let path = task.ok()?.path();
+            let schedstat = std::fs::read_to_string(path.join("schedstat")).ok()?;
+            let ns: u64 = schedstat.split_whitespace().next()?.parse().ok()?;
+            usage.cpu += Duration::from_nanos(ns);
+            let status = std::fs::read_to_string(path.join("status")).ok()?;
+            for line in status.lines() {
+                if let Some(n) = line
+                    .strip_prefix("voluntary_ctxt_switches:")
+                    .or_else(|| line.strip_prefix("nonvoluntary_ctxt_switches:"))
+                {
+                    usage.switches += n.trim().parse::<u64>().ok()?;
+                }
+            }
+        }
+        Some(usage)
+    }
+}
+
+/// A process's use between two samples, per cycle of the loop (10 ms): (CPU µs, switches).
+fn per_cycle(from: Option<(Usage, Instant)>, to: Option<(Usage, Instant)>) -> Option<(f64, f64)> {
+    let ((a, t0), (b, t1)) = (from?, to?);
+    let cycles = (t1 - t0).as_secs_f64() / 0.010;
+    (cycles >= 100.0).then(|| {
+        (
+            (b.cpu.saturating_sub(a.cpu)).as_secs_f64() * 1e6 / cycles,
+            b.switches.saturating_sub(a.switches) as f64 / cycles,
+        )
+    })
+}
+
+fn sample(pid: u32) -> Option<(Usage, Instant)> {
+    Usage::of(pid).map(|u| (u, Instant::now()))
+}
+
 /// Start a controller with `start`, wait for its drive to be enabled, let it run [`RUN`] and
-/// stop it: the window it balanced in.
-fn controller_window(rig: &mut Rig, start: impl FnOnce(&mut Rig)) -> (Duration, Duration) {
+/// stop it: the window it balanced in, and its use of the CPU per cycle meanwhile.
+fn controller_window(
+    rig: &mut Rig,
+    start: impl FnOnce(&mut Rig),
+) -> (Duration, Duration, Option<(f64, f64)>) {
     let nodes = rig.spec.nodes;
     let started = rig::wall_now();
     start(rig);
@@ -72,9 +123,12 @@ fn controller_window(rig: &mut Rig, start: impl FnOnce(&mut Rig)) -> (Duration, 
         enabled_since(log).is_some()
     });
     let from = enabled_since(&log).expect("operation enabled");
+    let pid = rig.proc(CONTROLLER).pid();
+    let first = sample(pid);
     // A benchmark: a controller that safe-stops in a guest stall ends its window early, and
     // the cycles it ran still count.
     rig.hold(RUN, &[]);
+    let last = sample(pid);
     let to = rig::wall_now();
     let controller = rig.proc(CONTROLLER);
     controller.stop(Duration::from_secs(10));
@@ -83,7 +137,7 @@ fn controller_window(rig: &mut Rig, start: impl FnOnce(&mut Rig)) -> (Duration, 
             eprintln!("[reaction]   {line}");
         }
     }
-    (from, to)
+    (from, to, per_cycle(first, last))
 }
 
 /// A fresh plant, upright: the pendulum fell when the last loop stopped.
@@ -140,6 +194,35 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
     out
 }
 
+/// Run the floor loop to its end; its output, and its use of the CPU per cycle over all but
+/// its first and last second.
+fn floor_run(mut floor: Command) -> (String, Option<(f64, f64)>) {
+    let mut child = floor
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start floor-loop");
+    std::thread::sleep(Duration::from_secs(1));
+    let first = sample(child.id());
+    std::thread::sleep(RUN - Duration::from_secs(2));
+    let last = sample(child.id());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let output = child.wait_with_output().expect("floor-loop's output");
+    assert!(
+        output.status.success(),
+        "floor-loop failed: {:?}",
+        output.status
+    );
+    (
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        per_cycle(first, last),
+    )
+}
+
 vcan_test!(
     the_controllers_reaction_against_a_minimal_blocking_loop,
     |dir| {
@@ -153,18 +236,18 @@ vcan_test!(
             if round > 0 {
                 restart_emulators(&mut rig);
             }
-            let (from, to) = controller_window(&mut rig, Rig::start_controller);
-            windows.push((CONTROLLER_LOOP, round, from, to, true));
+            let (from, to, usage) = controller_window(&mut rig, Rig::start_controller);
+            windows.push((CONTROLLER_LOOP, round, from, to, true, usage));
 
             std::thread::sleep(Duration::from_millis(500));
             let mut floor = program("floor-loop");
             floor.args(["--iface", &rig.spec.control, "--seconds"]);
             floor.arg(RUN.as_secs_f64().to_string());
             let from = rig::wall_now() + Duration::from_millis(500);
-            let out = run_ok(floor, RUN + Duration::from_secs(30));
+            let (out, usage) = floor_run(floor);
             let to = rig::wall_now();
             eprintln!("[reaction] round {round}: {}", out.trim());
-            windows.push((FLOOR_LOOP, round, from, to, true));
+            windows.push((FLOOR_LOOP, round, from, to, true, usage));
         }
         // The loop's own real-time scheduling against none, on a loaded host. Without it the
         // loop may safe-stop: its cycles until then count, and nothing is judged.
@@ -174,19 +257,26 @@ vcan_test!(
         ] {
             restart_emulators(&mut rig);
             let hogs = Hogs::start();
-            let (from, to) =
+            let (from, to, usage) =
                 controller_window(&mut rig, |rig| rig.start_controller_unprioritised(args));
             drop(hogs);
-            windows.push((name, 0, from, to, name == LOADED_REALTIME));
+            windows.push((name, 0, from, to, name == LOADED_REALTIME, usage));
         }
         let recording = rig.stop();
         let mut by_loop: std::collections::BTreeMap<&str, Figures> = Default::default();
-        for (name, round, from, to, must_run) in windows {
+        for (name, round, from, to, must_run, usage) in windows {
             let f = figures(&recording.control, &nodes, from, to);
             eprintln!(
-                "[reaction] round {round} {name}: {} cycles with a reaction, {} SYNC intervals",
+                "[reaction] round {round} {name}: {} cycles with a reaction, {} SYNC intervals; \
+                 per cycle: {}",
                 f.reaction.len(),
-                f.sync_error.len()
+                f.sync_error.len(),
+                usage.map_or(
+                    "CPU and context switches not readable".into(),
+                    |(cpu, switches)| {
+                        format!("CPU {cpu:.0} µs, {switches:.1} context switches")
+                    }
+                )
             );
             assert!(
                 !must_run || f.reaction.len() > 100,
