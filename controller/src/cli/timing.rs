@@ -30,6 +30,11 @@ pub struct Args {
     /// standard input; gzip-compressed input is recognised by its content.
     #[arg(value_name = "LOG")]
     pub log: PathBuf,
+    /// With `--hop`: the other side's log, when each side was logged on its own (`candump -L
+    /// IF_A` and `candump -L IF_B` on one host, or on hosts whose clocks agree); each log in
+    /// time order, the two are read merged by time.
+    #[arg(value_name = "LOG2", requires = "hop")]
+    pub other_side: Option<PathBuf>,
     /// Rig configuration (TOML): SYNC and PDO COB-IDs, Ts and the bit rate come from it; the
     /// options below override it.
     #[arg(long, value_name = "FILE")]
@@ -82,8 +87,9 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = LoadStuffing::Exact)]
     pub load_stuffing: LoadStuffing,
     /// Report the hop a CAN gateway adds between interfaces IF_A and IF_B instead (a log of
-    /// both sides, e.g. `candump -L any`): each frame paired with its copy on the other side,
-    /// the latency p50/p99/max per direction and message class, frames not forwarded.
+    /// both sides, e.g. `candump -L any`, or one log per side as LOG and LOG2): each frame
+    /// paired with its copy on the other side, the latency p50/p99/max per direction and
+    /// message class, frames not forwarded.
     #[arg(long, value_name = "IF_A,IF_B", value_parser = parse_hop)]
     pub hop: Option<(String, String)>,
     /// With `--hop`: the longest hop taken as a forward; an older unpaired frame was not
@@ -119,20 +125,28 @@ fn run_hop(args: &Args, (a, b): &(String, String)) -> Result<ExitCode, Failure> 
         max_hop_ns: u64::try_from(args.max_hop.as_nanos()).unwrap_or(u64::MAX),
     };
     let mut hop = timing::hop::HopAnalyzer::new(iface(a)?, iface(b)?, config);
-    let mut input = open_input(&args.log)?;
-    let mut lines = timing::parse::LineSplitter::default();
-    let mut buffer = vec![0u8; 256 * 1024];
-    loop {
-        match input.read(&mut buffer) {
-            Ok(0) => break,
-            Ok(n) => lines.push(&buffer[..n], |line, _| hop.push_line(line)),
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => {
-                return Err(Failure::runtime(anyhow!("{}: {e}", args.log.display())));
+    if let Some(other) = &args.other_side {
+        let sides = [
+            MergeSide::new(&args.log, BufReader::new(open_input(&args.log)?)),
+            MergeSide::new(other, BufReader::new(open_input(other)?)),
+        ];
+        push_merged(&mut hop, sides)?;
+    } else {
+        let mut input = open_input(&args.log)?;
+        let mut lines = timing::parse::LineSplitter::default();
+        let mut buffer = vec![0u8; 256 * 1024];
+        loop {
+            match input.read(&mut buffer) {
+                Ok(0) => break,
+                Ok(n) => lines.push(&buffer[..n], |line, _| hop.push_line(line)),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    return Err(Failure::runtime(anyhow!("{}: {e}", args.log.display())));
+                }
             }
         }
+        lines.finish(|line, _| hop.push_line(line));
     }
-    lines.finish(|line, _| hop.push_line(line));
     let report = hop.finish();
     if args.json {
         let text = serde_json::to_string_pretty(&report)
@@ -147,12 +161,101 @@ fn run_hop(args: &Args, (a, b): &(String, String)) -> Result<ExitCode, Failure> 
         .map(|d| d.figures.forwarded + d.figures.not_forwarded)
         .sum();
     if frames == 0 {
+        let logs = match &args.other_side {
+            Some(other) => format!("{} and {}", args.log.display(), other.display()),
+            None => args.log.display().to_string(),
+        };
         return Err(Failure::runtime(anyhow!(
-            "{}: no timed frame on {a} or {b}",
-            args.log.display()
+            "{logs}: no timed frame on {a} or {b}"
         )));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One side's log in a merge by time: the reader and its next timed frame.
+struct MergeSide<'a, R> {
+    path: &'a Path,
+    reader: R,
+    line: Vec<u8>,
+    next: Option<timing::parse::Record>,
+}
+
+impl<'a, R: BufRead> MergeSide<'a, R> {
+    fn new(path: &'a Path, reader: R) -> Self {
+        MergeSide {
+            path,
+            reader,
+            line: Vec::new(),
+            next: None,
+        }
+    }
+
+    /// Read on to the next frame with an absolute time; every other line on the way (not a
+    /// frame, malformed, relative time, too long) goes to `hop` to be counted as it would be
+    /// in one log.
+    fn advance(&mut self, hop: &mut timing::hop::HopAnalyzer) -> Result<(), Failure> {
+        use timing::parse::{MAX_LINE, Parsed, Record, TimeKind, parse_into};
+        let limit = MAX_LINE as u64 + 1;
+        let io = |e: std::io::Error| Failure::runtime(anyhow!("{}: {e}", self.path.display()));
+        loop {
+            self.line.clear();
+            let n = (&mut self.reader)
+                .take(limit)
+                .read_until(b'\n', &mut self.line)
+                .map_err(io)?;
+            if n == 0 {
+                self.next = None;
+                return Ok(());
+            }
+            if self.line.last() == Some(&b'\n') {
+                self.line.pop();
+            } else if self.line.len() as u64 == limit {
+                // Longer than any candump line: counted as malformed; skip to its end.
+                let mut rest = Vec::new();
+                loop {
+                    rest.clear();
+                    let m = (&mut self.reader)
+                        .take(limit)
+                        .read_until(b'\n', &mut rest)
+                        .map_err(io)?;
+                    if m == 0 || rest.last() == Some(&b'\n') {
+                        break;
+                    }
+                }
+            }
+            let mut record = Record::default();
+            match parse_into(&self.line, &mut record) {
+                Ok(Parsed::Frame) if record.time_kind == TimeKind::Absolute => {
+                    self.next = Some(record);
+                    return Ok(());
+                }
+                _ => hop.push_line(&self.line),
+            }
+        }
+    }
+}
+
+/// Feed `hop` the frames of two logs, each in time order, merged by time (the first log's
+/// frame first on a tie).
+fn push_merged<R: BufRead>(
+    hop: &mut timing::hop::HopAnalyzer,
+    mut sides: [MergeSide<'_, R>; 2],
+) -> Result<(), Failure> {
+    for side in &mut sides {
+        side.advance(hop)?;
+    }
+    loop {
+        let pick = match (&sides[0].next, &sides[1].next) {
+            (None, None) => return Ok(()),
+            (Some(_), None) => 0,
+            (None, Some(_)) => 1,
+            (Some(a), Some(b)) => usize::from(b.time_ns < a.time_ns),
+        };
+        if let Some(record) = sides[pick].next.take() {
+            hop.push_record(&record);
+        }
+        sides[pick].advance(hop)?;
+    }
 }
 
 /// `--timestamps`.
@@ -624,5 +727,81 @@ mod test {
         assert_eq!(parse_cob_id("7FF"), Ok(0x7FF));
         assert!(parse_cob_id("800").unwrap_err().contains("\"800\""));
         assert!(parse_cob_id("xyz").is_err());
+    }
+
+    /// Frames crossing a gateway both ways, in one time-ordered log of both sides.
+    fn both_sides() -> Vec<String> {
+        let mut lines = Vec::new();
+        for i in 0..20_u64 {
+            // µs since the epoch: candump -L's absolute times.
+            let t = 1_797_564_548_000_000 + i * 10_000;
+            lines.push((t, format!("vcan0 080#{i:02X}")));
+            if i != 7 {
+                lines.push((t + 50, format!("vxcan0 080#{i:02X}")));
+            }
+            lines.push((t + 2000, format!("vxcan0 181#{i:02X}00")));
+            lines.push((t + 2070, format!("vcan0 181#{i:02X}00")));
+        }
+        lines.sort_by_key(|l| l.0);
+        lines
+            .into_iter()
+            .map(|(t, rest)| format!("({}.{:06}) {rest}", t / 1_000_000, t % 1_000_000))
+            .collect()
+    }
+
+    fn report(logs: &[String]) -> timing::hop::HopReport {
+        let iface = |name: &str| timing::parse::Iface::new(name.as_bytes()).unwrap();
+        let config = timing::hop::HopConfig {
+            max_hop_ns: 100_000_000,
+        };
+        let mut hop = timing::hop::HopAnalyzer::new(iface("vcan0"), iface("vxcan0"), config);
+        let path = Path::new("test.log");
+        match logs {
+            [one] => {
+                for line in one.lines() {
+                    hop.push_line(line.as_bytes());
+                }
+            }
+            [a, b] => {
+                let sides = [
+                    MergeSide::new(path, a.as_bytes()),
+                    MergeSide::new(path, b.as_bytes()),
+                ];
+                push_merged(&mut hop, sides).unwrap();
+            }
+            _ => unreachable!(),
+        }
+        hop.finish()
+    }
+
+    #[test]
+    fn the_hop_of_two_logs_one_per_side_is_that_of_the_one_log_of_both() {
+        let lines = both_sides();
+        let junk = ["not a frame".to_owned(), "x".repeat(3000)];
+        let one: String = lines
+            .iter()
+            .chain(&junk)
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let side = |iface: &str, extra: &str| -> String {
+            lines
+                .iter()
+                .filter(|l| l.contains(&format!(") {iface} ")))
+                .map(|l| format!("{l}\n"))
+                .chain(std::iter::once(format!("{extra}\n")))
+                .collect()
+        };
+        let merged = report(&[side("vcan0", &junk[0]), side("vxcan0", &junk[1])]);
+        assert_eq!(merged, report(&[one]));
+        // Read one after the other instead, the hops are not found: the merge is what pairs.
+        let a_then_b = format!("{}{}", side("vcan0", ""), side("vxcan0", ""));
+        assert_ne!(report(&[a_then_b]).directions, merged.directions);
+        let forwarded: u64 = merged.directions.iter().map(|d| d.figures.forwarded).sum();
+        let lost: u64 = merged
+            .directions
+            .iter()
+            .map(|d| d.figures.not_forwarded)
+            .sum();
+        assert_eq!((forwarded, lost), (39, 1));
     }
 }

@@ -40,23 +40,27 @@ vcan_test!(
         let states = truth_between(&recording.plant, enabled, stopped_at, 500);
         assert_peak_angle("gateway", &states, enabled, ANGLE_LIMIT_DEG);
 
-        // Both sides in one log, as `candump -L any` on the gateway's host writes it, over the
-        // balancing run; `controller timing --hop` pairs each frame with its forwarded copy.
+        // One log per side over the balancing run, as a candump on each side writes them;
+        // `controller timing --hop` reads the two merged by time and pairs each frame with its
+        // forwarded copy.
         let window = |r: &&Record| r.time >= enabled && r.time < stopped_at;
-        let mut both: Vec<&Record> = near
-            .records
-            .iter()
-            .filter(window)
-            .chain(recording.control.records.iter().filter(window))
-            .collect();
-        both.sort_by_key(|r| r.time);
-        let merged = dir.path().join("both-sides.log");
-        let text: String = both.iter().map(|r| format!("{r}\n")).collect();
-        std::fs::write(&merged, text).expect("write the merged log");
+        let write = |name: &str, records: &[Record]| {
+            let path = dir.path().join(name);
+            let text: String = records
+                .iter()
+                .filter(window)
+                .map(|r| format!("{r}\n"))
+                .collect();
+            std::fs::write(&path, text).expect("write a side's log");
+            path
+        };
+        let near_log = write("near-side.log", &near.records);
+        let bus_log = write("bus-side.log", &recording.control.records);
         let mut timing = program(CONTROLLER);
         timing
             .arg("timing")
-            .arg(&merged)
+            .arg(&near_log)
+            .arg(&bus_log)
             .args(["--hop", &sides, "--json"]);
         let report: serde_json::Value =
             serde_json::from_str(&run_ok(timing, Duration::from_secs(60))).expect("hop JSON");
