@@ -384,6 +384,10 @@ async fn requested(server: &mut Option<PlantServer>) -> Timestamp {
     }
 }
 
+/// How far past its deadline a node's timer may fall behind frames that keep arriving before
+/// it runs ahead of them: beyond tokio's 1 ms timer resolution.
+const OVERDUE: Duration = Duration::from_millis(2);
+
 /// Serve `node` on the control bus and the plant link until `shutdown` completes or a bus
 /// fails for good.
 ///
@@ -466,6 +470,7 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
     let timer = sleep_until(Instant::now());
     tokio::pin!(timer);
     let mut armed = None;
+    let mut ran_overdue = false;
     loop {
         let deadline = node.next_deadline();
         if deadline != armed {
@@ -481,13 +486,24 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
             Request(Timestamp),
             Timer,
         }
-        let wake = tokio::select! {
-            biased;
-            () = &mut shutdown => break,
-            item = io.control.recv() => Wake::Control(item),
-            item = io.plant_link.recv(), if io.listen_plant_link => Wake::PlantLink(item),
-            at = requested(&mut io.server) => Wake::Request(at),
-            () = &mut timer, if deadline.is_some() => Wake::Timer,
+        // Frames go first (the select prefers them), but a backlog of them must not starve
+        // the timers: a deadline passed by more than [`OVERDUE`] runs before the next frame,
+        // once (a deadline the node keeps waits for the select again, so frames and timers
+        // take turns). Where frames are handled as they come (virtual time) none is that late.
+        let overdue =
+            !ran_overdue && deadline.is_some_and(|d| io.now().saturating_sub(d) > OVERDUE);
+        ran_overdue = overdue;
+        let wake = if overdue {
+            Wake::Timer
+        } else {
+            tokio::select! {
+                biased;
+                () = &mut shutdown => break,
+                item = io.control.recv() => Wake::Control(item),
+                item = io.plant_link.recv(), if io.listen_plant_link => Wake::PlantLink(item),
+                at = requested(&mut io.server) => Wake::Request(at),
+                () = &mut timer, if deadline.is_some() => Wake::Timer,
+            }
         };
         match wake {
             Wake::Control(item) => io.on_control(&mut node, item).await?,
@@ -539,6 +555,114 @@ pub async fn serve<N: Node, C: Bus, P: Bus>(
 #[cfg(test)]
 mod test {
     use super::*;
+
+    /// A control bus where a frame always waits (a backlog that never drains); each receive
+    /// takes 0.5 ms of its clock. It ends the run after `left` receives.
+    struct Backlog {
+        now: Duration,
+        left: u32,
+        end: Option<tokio::sync::oneshot::Sender<()>>,
+        sent: Vec<(Duration, Frame)>,
+    }
+
+    impl Bus for Backlog {
+        async fn send(&mut self, frame: &Frame) -> Result<(), bus::Error> {
+            self.sent.push((self.now, *frame));
+            Ok(())
+        }
+
+        async fn recv(&mut self) -> Result<Received, bus::Error> {
+            self.now += Duration::from_micros(500);
+            self.left = self.left.saturating_sub(1);
+            if self.left == 0 {
+                if let Some(end) = self.end.take() {
+                    let _ = end.send(());
+                }
+            }
+            Ok(Received {
+                frame: crate::testing::classic(0x7E0, &[]),
+                timestamp: Timestamp::new(self.now),
+            })
+        }
+
+        fn set_filters(&mut self, _: &[bus::Filter]) -> Result<(), bus::Error> {
+            Ok(())
+        }
+
+        fn name(&self) -> &str {
+            "backlog"
+        }
+
+        fn now(&self) -> Timestamp {
+            Timestamp::new(self.now)
+        }
+    }
+
+    /// A node with one timer: a heartbeat every 100 ms.
+    struct Beating {
+        next: Duration,
+    }
+
+    impl Node for Beating {
+        type Report = &'static str;
+        const NAME: &'static str = "beating";
+        fn control_filters(&self) -> Vec<bus::Filter> {
+            Vec::new()
+        }
+        fn boot(&mut self, now: Duration, _: &mut NodeOutput) {
+            self.next = now + Duration::from_millis(100);
+        }
+        fn handle(&mut self, _: Duration, _: &Frame, _: &mut NodeOutput) {}
+        fn poll(&mut self, now: Duration, out: &mut NodeOutput) {
+            while self.next <= now {
+                out.control.push(crate::testing::classic(0x705, &[0x05]));
+                self.next += Duration::from_millis(100);
+            }
+        }
+        fn next_deadline(&self) -> Option<Duration> {
+            Some(self.next)
+        }
+        fn report(&self) -> &'static str {
+            "beating"
+        }
+    }
+
+    #[tokio::test]
+    async fn a_backlog_of_frames_does_not_starve_the_timers() {
+        let (end, ended) = tokio::sync::oneshot::channel();
+        let mut control = Backlog {
+            now: Duration::from_secs(1),
+            left: 2000,
+            end: Some(end),
+            sent: Vec::new(),
+        };
+        let link = bus::sim::SimBus::new(bus::sim::SimConfig::ideal_fd("vcan1"));
+        let node = Beating {
+            next: Duration::ZERO,
+        };
+        serve(
+            node,
+            &mut control,
+            link.port("node"),
+            TruthSource::Link,
+            async {
+                let _ = ended.await;
+            },
+        )
+        .await
+        .expect("served");
+        // 2000 frames of 0.5 ms: a second of the bus's clock, ten heartbeats, none late by
+        // more than the overdue margin and a frame.
+        let beats: Vec<Duration> = control.sent.iter().map(|(at, _)| *at).collect();
+        assert!(beats.len() >= 9, "{} heartbeats in 1 s", beats.len());
+        for pair in beats.windows(2) {
+            let gap = pair[1] - pair[0];
+            assert!(
+                gap <= Duration::from_micros(103_000),
+                "heartbeats {gap:?} apart"
+            );
+        }
+    }
 
     #[test]
     fn a_failing_send_is_logged_once_then_counted_every_interval() {
