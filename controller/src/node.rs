@@ -9,7 +9,9 @@
 //!
 //! With a predictive law it also times, on the wall clock, each call of the master that
 //! computed a cycle with the law (the law and the rest of that call: what the cycle's
-//! deadline sees), and puts the times into the report's MPC counts.
+//! deadline sees), and puts the times into the report's MPC counts. For every cycle computed
+//! on a frame it times, on the bus's clock, the reaction: from the frame's receive timestamp
+//! to the shell holding it, to the master's return, to the command sent ([`Report::reaction`]).
 
 use std::future::Future;
 use std::pin::pin;
@@ -24,7 +26,7 @@ use crate::control::law::MpcMark;
 use crate::master::{Action, Master, filters};
 pub use crate::master::{MasterError, Report, RunOptions};
 use crate::plan::Plan;
-use crate::telemetry::{ComputeTally, Recorder};
+use crate::telemetry::{ComputeTally, ReactionTally, Recorder};
 
 /// Boot the rig on `bus` and run the loop until a stop; `shutdown` requests a clean stop.
 ///
@@ -50,6 +52,7 @@ pub async fn run<B: Bus>(
             .predictive
             .is_some()
             .then(|| ComputeTally::new(budget_us)),
+        reaction: ReactionTally::default(),
     };
     let bus_error = |bus: &B, source| MasterError::Bus {
         iface: bus.name().to_string(),
@@ -116,6 +119,8 @@ struct Shell<'a> {
     started: Instant,
     /// The wall-clock time of the cycles that ran a predictive law (None: the law is the LQR).
     compute: Option<ComputeTally>,
+    /// The reaction to each frame that completed a cycle.
+    reaction: ReactionTally,
 }
 
 /// What woke the shell, or what it hands the master.
@@ -162,6 +167,11 @@ async fn step<B: Bus>(
     let since_start = || Instant::now().saturating_duration_since(started);
     // The wall clock (not tokio's, which stands still in virtual time) around the master's call.
     let began = shell.compute.is_some().then(std::time::Instant::now);
+    // A frame's receive timestamp, and when the shell held it, on the bus's clock.
+    let received = match &event {
+        Event::Frame(r) => Some((r.timestamp, bus.now())),
+        _ => None,
+    };
     let mut actions = match event {
         Event::Shutdown => master.request_stop(since_start()),
         Event::Frame(r) => master.handle(since_start(), &r.frame),
@@ -169,6 +179,14 @@ async fn step<B: Bus>(
         Event::RecvFailed(e) => master.recv_failed(since_start(), e),
         Event::Timer => master.poll(since_start()),
     };
+    let computed = received.map(|_| bus.now());
+    // A cycle computed on this frame: its row is among the actions, its command the first send.
+    let cycle = received.is_some()
+        && actions
+            .as_slice()
+            .iter()
+            .any(|a| matches!(a, Action::Record(_)));
+    let mut sent = None;
     if let (Some(began), Some(tally)) = (began, shell.compute.as_mut()) {
         let elapsed_us = began.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
         let ran_law = actions.as_slice().iter().any(
@@ -182,22 +200,31 @@ async fn step<B: Bus>(
         let mut failed = None;
         for action in actions {
             match action {
-                Action::Send(frame) => {
-                    if let Err(e) = bus.send(&frame).await {
+                Action::Send(frame) => match bus.send(&frame).await {
+                    Ok(()) => {
+                        if cycle && sent.is_none() {
+                            sent = Some(bus.now());
+                        }
+                    }
+                    Err(e) => {
                         failed.get_or_insert(e);
                     }
-                }
+                },
                 Action::Record(row) => shell.recorder.record(row),
                 Action::Log(level, line) => log(level, &line),
                 Action::End(mut result) => {
-                    if let (Ok(report), Some(tally)) = (&mut result, &shell.compute) {
-                        if let Some(counts) = report.mpc.as_mut() {
+                    if let Ok(report) = &mut result {
+                        if let (Some(counts), Some(tally)) = (report.mpc.as_mut(), &shell.compute) {
                             counts.compute = tally.times();
                         }
+                        report.reaction = shell.reaction.times().map(Box::new);
                     }
                     return Some(result);
                 }
             }
+        }
+        if let (Some((rx, held)), Some(computed), Some(sent)) = (received, computed, sent.take()) {
+            shell.reaction.add(rx, held, computed, sent);
         }
         match failed {
             // The first failure counts: the stop it causes is the master's.

@@ -12,6 +12,8 @@ use std::thread;
 /// What the loop was doing in a cycle (a column of every row).
 pub use crate::control::step::Phase;
 
+use bus::Timestamp;
+
 use crate::control::law::MpcMark;
 
 /// One control cycle.
@@ -191,6 +193,93 @@ impl std::fmt::Display for ComputeTimes {
              budget {} µs (half Ts), {} over",
             self.cycles, self.p50_us, self.p99_us, self.max_us, self.budget_us, self.over_budget
         )
+    }
+}
+
+/// The loop's reaction to the frame that completed a cycle, on the bus's clock (the wall clock
+/// on SocketCAN): from the frame's receive timestamp to its command handed to the bus, and the
+/// three parts of that, each with its own quantiles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReactionTimes {
+    /// Receive timestamp → command sent.
+    pub total: ComputeTimes,
+    /// Receive timestamp → the shell holds the frame: the wake-up, the runtime, the read.
+    pub waiting: ComputeTimes,
+    /// The master's call: estimator, law, supervision, the telemetry row.
+    pub master: ComputeTimes,
+    /// Handing the command to the bus.
+    pub send: ComputeTimes,
+}
+
+impl std::fmt::Display for ReactionTimes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let part = |t: &ComputeTimes| format!("p50 {} µs, p99 {} µs", t.p50_us, t.p99_us);
+        write!(
+            f,
+            "reaction (receive timestamp → command sent, {} cycles) p50 {} µs, p99 {} µs, max {} µs; \
+             waiting {}; master {}; send {}",
+            self.total.cycles,
+            self.total.p50_us,
+            self.total.p99_us,
+            self.total.max_us,
+            part(&self.waiting),
+            part(&self.master),
+            part(&self.send)
+        )
+    }
+}
+
+/// [`ReactionTimes`] gathered a cycle at a time (no budget: none is over).
+#[derive(Debug, Clone)]
+pub struct ReactionTally {
+    total: ComputeTally,
+    waiting: ComputeTally,
+    master: ComputeTally,
+    send: ComputeTally,
+}
+
+impl Default for ReactionTally {
+    fn default() -> Self {
+        let tally = || ComputeTally::new(u64::MAX);
+        ReactionTally {
+            total: tally(),
+            waiting: tally(),
+            master: tally(),
+            send: tally(),
+        }
+    }
+}
+
+impl ReactionTally {
+    /// Count one cycle: the frame's receive timestamp, when the shell held it, when the master
+    /// returned and when the command was sent (a clock that went back counts 0).
+    pub fn add(
+        &mut self,
+        received: Timestamp,
+        held: Timestamp,
+        computed: Timestamp,
+        sent: Timestamp,
+    ) {
+        let us = |later: Timestamp, earlier: Timestamp| {
+            later
+                .saturating_since(earlier)
+                .as_micros()
+                .min(u128::from(u64::MAX)) as u64
+        };
+        self.total.add(us(sent, received));
+        self.waiting.add(us(held, received));
+        self.master.add(us(computed, held));
+        self.send.add(us(sent, computed));
+    }
+
+    /// The times so far (None: no cycle counted).
+    pub fn times(&self) -> Option<ReactionTimes> {
+        Some(ReactionTimes {
+            total: self.total.times()?,
+            waiting: self.waiting.times()?,
+            master: self.master.times()?,
+            send: self.send.times()?,
+        })
     }
 }
 

@@ -79,6 +79,9 @@ pub struct SimOutcome {
     pub rows: Vec<Row>,
     /// How the predictive law solved, as the controller counted it (None: not predictive).
     pub mpc: Option<controller::telemetry::MpcCounts>,
+    /// The controller's reaction to the frames that completed cycles, on the virtual clock (no
+    /// time passes while a program computes there: the counts, not the times, are the news).
+    pub reaction: Option<Box<controller::telemetry::ReactionTimes>>,
     /// Every frame of the control bus, with its end-of-frame time.
     pub control_frames: Vec<TapRecord>,
     /// The true plant state at every published physics step, with its time.
@@ -290,6 +293,7 @@ pub async fn run_async(
         cycles: report.cycles,
         late_cycles: report.late_cycles,
         mpc: report.mpc.clone(),
+        reaction: report.reaction.clone(),
         rx: report.rx,
         boot_time: report.boot_time,
         rows,

@@ -487,12 +487,22 @@ fn five_percent_frame_loss_still_balances() {
     let text = include_str!("../../config/lossy-bus.toml");
     let lossy = rig::Config::from_toml_str(text).expect("config/lossy-bus.toml is valid");
     assert_eq!(lossy.scenario.bus_faults.drop_probability, 0.05);
+    let mut late_cycles = 0;
     for seed in 0..8 {
         let mut c = lossy.clone();
         c.scenario.seed = seed;
         c.scenario.steps.clear();
         let out = run(&c, SimOptions::default());
         assert_eq!(out.stop, StopCause::Requested, "seed {seed}");
+        // The shell times the reaction of the cycles computed on a frame, not of those
+        // computed at the deadline without one.
+        let reaction = out.reaction.as_ref().expect("cycles computed on frames");
+        assert_eq!(
+            reaction.total.cycles,
+            out.cycles - out.late_cycles,
+            "seed {seed}"
+        );
+        late_cycles += out.late_cycles;
         let late: Vec<_> = truth(&out)
             .into_iter()
             .filter(|(t, _, _)| *t > 1.0)
@@ -500,6 +510,7 @@ fn five_percent_frame_loss_still_balances() {
         let peak = max_abs(late.iter().map(|s| s.2)).to_degrees();
         assert!(peak < 2.0, "seed {seed}: {peak}°");
     }
+    assert!(late_cycles > 0, "no seed lost an encoder frame");
 }
 
 #[test]

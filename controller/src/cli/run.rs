@@ -103,6 +103,9 @@ pub fn run(args: Args) -> Result<ExitCode, Failure> {
             "controller: stopped: {} ({} cycles, {} computed late; {} frames received, {} unknown, {} malformed)",
             report.stop, report.cycles, report.late_cycles, report.rx.frames, report.rx.unknown, report.rx.malformed
         );
+        if let Some(r) = &report.reaction {
+            eprintln!("controller: {r}");
+        }
         if let Some(m) = &report.mpc {
             eprintln!(
                 "controller: mpc: {} cycles, {} solved, {} capped, {} failed (the LQR command in the capped and failed ones); iterations p50 {} p99 {} max {}{}",

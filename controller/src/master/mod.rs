@@ -89,6 +89,9 @@ pub struct Report {
     pub experiment: Vec<crate::identify::experiment::Row>,
     /// How the predictive law solved (None: the law was not predictive).
     pub mpc: Option<crate::telemetry::MpcCounts>,
+    /// The loop's reaction to the frames that completed cycles, as the node shell timed it on
+    /// the bus's clock (None: no cycle was computed on a frame, or no shell timed it).
+    pub reaction: Option<Box<crate::telemetry::ReactionTimes>>,
 }
 
 /// Something the master asks its shell to do, in order.

@@ -213,6 +213,7 @@ impl Run {
             boot_time: self.boot_time,
             experiment: self.s.control.experiment_rows().to_vec(),
             mpc: self.mpc.counts(),
+            reaction: None,
         }
     }
 

@@ -133,7 +133,10 @@ fn controller_window(
     let controller = rig.proc(CONTROLLER);
     controller.stop(Duration::from_secs(10));
     for line in controller.stderr_text().lines() {
-        if line.contains("real-time") || line.starts_with("controller: stopped") {
+        if line.contains("real-time")
+            || line.starts_with("controller: stopped")
+            || line.starts_with("controller: reaction")
+        {
             eprintln!("[reaction]   {line}");
         }
     }
