@@ -15,7 +15,7 @@ use rig::{DriveMode, PlantKind};
 use crate::control::estimator::{
     Bias, Estimator, FiniteDifference, Kalman, Layout, NonlinearPrediction, PlantModel,
 };
-use crate::control::law::{Gains, Law, Predictive};
+use crate::control::law::{Gains, Law, Predictive, Relinearisation};
 
 /// Everything the loop needs that follows from the configuration.
 #[derive(Debug, Clone)]
@@ -187,6 +187,10 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
         )?
     };
 
+    let model = match config.plant.kind {
+        PlantKind::Cart => PlantModel::Cart(config.plant.cart),
+        PlantKind::Rotary => PlantModel::Rotary(config.plant.rotary.params()),
+    };
     let predictive = match c.law {
         rig::Law::Lqr => None,
         rig::Law::Mpc => Some(predictive(
@@ -197,6 +201,7 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
             delay_steps,
             [layout.position[0], layout.position[1]],
             (config.plant.kind == PlantKind::Cart).then_some(&config.plant.cart),
+            model,
         )?),
     };
 
@@ -242,10 +247,6 @@ pub fn plan(config: &rig::Config) -> Result<Plan, PlanError> {
             ];
             let filter = Kalman::design(&discrete.f, &discrete.g, &discrete.c, &qn, &rn, &bias)?;
             if c.nonlinear_prediction {
-                let model = match config.plant.kind {
-                    PlantKind::Cart => PlantModel::Cart(config.plant.cart),
-                    PlantKind::Rotary => PlantModel::Rotary(config.plant.rotary.params()),
-                };
                 let prediction = NonlinearPrediction::new(model, ts);
                 Estimator::Kalman(filter.with_nonlinear_prediction(prediction).ok_or_else(
                     || design::DesignError::Dimension {
@@ -347,7 +348,8 @@ fn design_gains(
 /// `[x − x_ref; u_prev (delay_steps = 1); z (integral action)]` with `z⁺ = z + Ts·(x_p − r)`,
 /// p = the position (the constrained state too), the LQR's weights, and the configured limits;
 /// `indices` are the position's and the pendulum angle's, `servo` the cart's servo (None: the
-/// rotary plant).
+/// rotary plant), `model` the plant's nonlinear model (`controller.mpc.relinearise`).
+#[allow(clippy::too_many_arguments)]
 fn predictive(
     plant: &Plant,
     ts: f64,
@@ -356,6 +358,7 @@ fn predictive(
     delay_steps: usize,
     indices: [usize; 2],
     servo: Option<&plant::CartParams>,
+    model: PlantModel,
 ) -> Result<Predictive, design::DesignError> {
     let mpc = &c.mpc;
     // The cart's pendulum row linearised about |φ| = φ₀ instead of upright: gravity's
@@ -379,14 +382,25 @@ fn predictive(
             program(&discrete, q_diag, c, delay_steps, indices[0], servo)?,
         ));
     }
-    Ok(Predictive::new(
+    let stage_samples = programs[0].1.spec().stage_samples();
+    let predictive = Predictive::new(
         programs,
         plant.a.nrows(),
         indices[1],
         delay_steps == 1,
         c.integral,
         mpc.fail_every,
-    ))
+    );
+    Ok(if mpc.relinearise {
+        predictive.relinearised(Relinearisation::new(
+            NonlinearPrediction::new(model.smooth(), ts),
+            stage_samples,
+            indices[0],
+            ts,
+        ))
+    } else {
+        predictive
+    })
 }
 
 /// The program of one linearisation (see [`predictive`]).
@@ -445,6 +459,7 @@ fn program(
         limits,
         slack_weight: mpc.slack_weight,
         max_iterations: mpc.max_iterations,
+        trajectory_models: mpc.relinearise,
     };
     design::Mpc::new(&f, &g, &q, c.r, spec)
 }

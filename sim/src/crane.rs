@@ -325,6 +325,7 @@ pub fn crane(base: &rig::Config, options: &CraneOptions) -> Result<Vec<CraneRow>
         ],
         slack_weight: 1e6,
         max_iterations: 50,
+        trajectory_models: false,
     };
     let mpc = Mpc::new(&model.f, &model.g, &q, options.r, spec)?;
     rows.push(run(

@@ -74,6 +74,29 @@ pub enum PlantModel {
     Rotary(plant::RotaryParams),
 }
 
+impl PlantModel {
+    /// The model without its limits: no saturation of the command, the servo or the motor
+    /// voltage, no end stops, no static friction (what a law linearising it needs: at a limit
+    /// the input would have no effect, and the law's own constraints keep the plant off it).
+    pub fn smooth(self) -> PlantModel {
+        match self {
+            PlantModel::Cart(p) => PlantModel::Cart(plant::CartParams {
+                rail_limit_m: f64::INFINITY,
+                command_limit: f64::INFINITY,
+                velocity_limit_m_s: f64::INFINITY,
+                acceleration_limit_m_s2: f64::INFINITY,
+                ..p
+            }),
+            PlantModel::Rotary(p) => PlantModel::Rotary(plant::RotaryParams {
+                voltage_limit_v: f64::INFINITY,
+                breakaway_voltage_v: 0.0,
+                arm_limit_rad: f64::INFINITY,
+                ..p
+            }),
+        }
+    }
+}
+
 impl NonlinearPrediction {
     /// `model` integrated over `sample_period_s` in equal RK4 steps of at most 1 ms.
     pub fn new(model: PlantModel, sample_period_s: f64) -> Self {

@@ -10,8 +10,10 @@
 //! when it fails or reaches its iteration cap, the state feedback above gives the command of
 //! that cycle, and the cycle's [`MpcMark`] says which.
 
-use design::{Mpc, Solve};
-use nalgebra::DVector;
+use design::{Mpc, Solve, StageModel};
+use nalgebra::{DMatrix, DVector};
+
+use super::estimator::NonlinearPrediction;
 
 /// Gains of the law, as designed.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,6 +78,120 @@ pub struct Predictive {
     solves: u64,
     /// Workspace: the program's state.
     xi: DVector<f64>,
+    /// The plant's nonlinear model, linearised along the predicted trajectory every cycle
+    /// (None: the programs' own models).
+    relinearisation: Option<Relinearisation>,
+}
+
+/// The predictive law's model along its predicted trajectory (real-time iteration): each
+/// cycle the inputs of the last solution, shifted by a sample, are run through the plant's
+/// nonlinear model from the estimate, and every stage of the program is that model
+/// linearised (by forward differences) about its point of the run. The cost, the terminal
+/// cost (the DARE solution about upright) and the limits stay those of the program.
+#[derive(Debug, Clone)]
+pub struct Relinearisation {
+    model: NonlinearPrediction,
+    /// Samples per stage of the program.
+    stage_samples: Vec<usize>,
+    /// Index of the integrated position in the plant state.
+    position_index: usize,
+    sample_period_s: f64,
+    /// Workspace: the stages' models, the nominal inputs and the points of the run.
+    stages: Vec<StageModel>,
+    inputs: Vec<f64>,
+}
+
+/// Relative step of the forward differences.
+const DIFFERENCE_STEP: f64 = 1e-6;
+
+impl Relinearisation {
+    /// Relinearise `model` (one sample of the plant) for a program with `stage_samples`.
+    pub fn new(
+        model: NonlinearPrediction,
+        stage_samples: Vec<usize>,
+        position_index: usize,
+        sample_period_s: f64,
+    ) -> Self {
+        Relinearisation {
+            model,
+            stage_samples,
+            position_index,
+            sample_period_s,
+            stages: Vec::new(),
+            inputs: Vec::new(),
+        }
+    }
+
+    /// One stage of the program's state `[x − x_ref; u_prev if in_flight; z if integral]`
+    /// over `samples` samples with the input `u` held: the command in flight acts first, the
+    /// new one after it.
+    fn stage(
+        &self,
+        xi: &DVector<f64>,
+        u: f64,
+        samples: usize,
+        reference: &DVector<f64>,
+        layout: (bool, bool),
+    ) -> DVector<f64> {
+        let (in_flight, integral) = layout;
+        let n = reference.len().min(plant::STATE_DIM);
+        let mut next = xi.clone();
+        for _ in 0..samples {
+            let mut x = plant::State::default();
+            for (i, v) in x.iter_mut().enumerate().take(n) {
+                *v = next[i] + reference[i];
+            }
+            let acting = if in_flight { next[n] } else { u };
+            let z = next.get(n + usize::from(in_flight)).copied();
+            let position_error = next[self.position_index];
+            let x = self.model.predict(&x, acting);
+            for i in 0..n {
+                next[i] = x[i] - reference[i];
+            }
+            if in_flight {
+                next[n] = u;
+            }
+            if integral && let Some(z) = z {
+                next[n + usize::from(in_flight)] = z + self.sample_period_s * position_error;
+            }
+        }
+        next
+    }
+
+    /// The stages' models along the run of the nominal inputs (`self.inputs`, one per stage)
+    /// from `xi`.
+    fn linearise(
+        &mut self,
+        xi: &DVector<f64>,
+        reference: &DVector<f64>,
+        layout: (bool, bool),
+    ) -> &[StageModel] {
+        let m = xi.len();
+        let mut point = xi.clone();
+        self.stages.clear();
+        for (k, &samples) in self.stage_samples.iter().enumerate() {
+            let u = self.inputs[k];
+            let value = self.stage(&point, u, samples, reference, layout);
+            let mut f = DMatrix::zeros(m, m);
+            for j in 0..m {
+                let h = DIFFERENCE_STEP * point[j].abs().max(1.0);
+                let mut moved = point.clone();
+                moved[j] += h;
+                let column = (self.stage(&moved, u, samples, reference, layout) - &value) / h;
+                f.set_column(j, &column);
+            }
+            let h = DIFFERENCE_STEP * u.abs().max(1.0);
+            let g = (self.stage(&point, u + h, samples, reference, layout) - &value) / h;
+            let offset = &value - &f * &point - &g * u;
+            self.stages.push(StageModel {
+                f,
+                g: DMatrix::from_column_slice(m, 1, g.as_slice()),
+                offset,
+            });
+            point = value;
+        }
+        &self.stages
+    }
 }
 
 impl Predictive {
@@ -99,6 +215,66 @@ impl Predictive {
             fail_every,
             solves: 0,
             xi: DVector::zeros(size),
+            relinearisation: None,
+        }
+    }
+
+    /// This predictive part with its first program solved along the plant's nonlinear model
+    /// (see [`Relinearisation`]); the other programs are not used then.
+    #[must_use]
+    pub fn relinearised(mut self, relinearisation: Relinearisation) -> Self {
+        self.relinearisation = Some(relinearisation);
+        self
+    }
+
+    /// Solve for the program's state `self.xi`: along the nonlinear model about the last
+    /// solution's inputs when relinearising (about the program's own solution when there is
+    /// no last one), else the program of the linearisation nearest `angle`.
+    fn solve(&mut self, angle: f64, u_previous: f64, reference: &DVector<f64>) -> Solve {
+        let layout = (self.in_flight, self.integral);
+        let Some(r) = self.relinearisation.as_mut() else {
+            let program = self
+                .programs
+                .iter_mut()
+                .min_by(|a, b| (a.0 - angle).abs().total_cmp(&(b.0 - angle).abs()))
+                .map(|(_, mpc)| mpc);
+            return match program {
+                Some(mpc) => mpc.solve(&self.xi, u_previous, reference.as_slice()),
+                None => Solve::Failed { iterations: 0 },
+            };
+        };
+        let Some((_, mpc)) = self.programs.first_mut() else {
+            return Solve::Failed { iterations: 0 };
+        };
+        let stages = r.stage_samples.len();
+        let mut spent = 0;
+        if mpc.inputs().len() != stages {
+            match mpc.solve(&self.xi, u_previous, reference.as_slice()) {
+                Solve::Solved { iterations, .. } => spent = iterations,
+                other => return other,
+            }
+        }
+        r.inputs.clear();
+        if spent > 0 {
+            // This cycle's own solution.
+            r.inputs.extend_from_slice(mpc.inputs());
+        } else {
+            // The last solution one sample on: its inputs from the second, the last held.
+            r.inputs.extend_from_slice(&mpc.inputs()[1..]);
+            r.inputs.push(mpc.inputs()[stages - 1]);
+        }
+        let models = r.linearise(&self.xi, reference, layout);
+        match mpc.solve_along(&self.xi, u_previous, reference.as_slice(), models) {
+            Solve::Solved { u, iterations } => Solve::Solved {
+                u,
+                iterations: iterations + spent,
+            },
+            Solve::Capped { iterations } => Solve::Capped {
+                iterations: iterations + spent,
+            },
+            Solve::Failed { iterations } => Solve::Failed {
+                iterations: iterations + spent,
+            },
         }
     }
 }
@@ -191,14 +367,10 @@ impl Law {
             p.solves += 1;
             let injected = p.fail_every > 0 && p.solves % u64::from(p.fail_every) == 0;
             let angle = x.get(p.angle_index).map_or(0.0, |a| a.abs());
-            let program = p
-                .programs
-                .iter_mut()
-                .min_by(|a, b| (a.0 - angle).abs().total_cmp(&(b.0 - angle).abs()))
-                .map(|(_, mpc)| mpc);
-            let solve = match program {
-                Some(mpc) if !injected => mpc.solve(&p.xi, self.in_flight, reference.as_slice()),
-                _ => Solve::Failed { iterations: 0 },
+            let solve = if injected {
+                Solve::Failed { iterations: 0 }
+            } else {
+                p.solve(angle, self.in_flight, reference)
             };
             mpc = Some(match solve {
                 Solve::Solved { u, iterations } => {
@@ -235,6 +407,11 @@ impl Law {
     pub fn reset(&mut self) {
         self.integral = 0.0;
         self.in_flight = 0.0;
+        if let Some(p) = self.predictive.as_mut() {
+            for (_, program) in &mut p.programs {
+                program.forget();
+            }
+        }
     }
 
     /// The integral of the position error.
@@ -353,6 +530,59 @@ mod test {
         assert!(
             (a - b).abs() > 1e-3,
             "the 30° model must change the command at −25°: {a} vs {b}"
+        );
+    }
+
+    /// The pendulum angle at the end of a law's last plan, its inputs run through the plant's
+    /// smooth nonlinear model from `x` (the command in flight 0).
+    fn planned_end_angle(law: &Law, x: plant::State) -> f64 {
+        let p = law.predictive.as_ref().expect("predictive");
+        let model = NonlinearPrediction::new(
+            super::super::estimator::PlantModel::Cart(plant::CartParams::default()).smooth(),
+            0.01,
+        );
+        let (mut x, mut acting) = (x, 0.0);
+        for &u in p.programs[0].1.inputs() {
+            x = model.predict(&x, acting);
+            acting = u;
+        }
+        x[2]
+    }
+
+    #[test]
+    fn relinearised_the_program_plans_along_the_nonlinear_model() {
+        let linear = cart_plan(|c| c.controller.law = rig::Law::Mpc);
+        let relinearised = cart_plan(|c| {
+            c.controller.law = rig::Law::Mpc;
+            c.controller.mpc.relinearise = true;
+        });
+        let reference = DVector::zeros(4);
+        // About upright the nonlinear model is the linear one: the same commands.
+        let (mut a, mut b) = (linear.law(), relinearised.law());
+        for x in STATES {
+            let x = DVector::from_row_slice(&x);
+            let (ua, ub) = (a.compute(&x, &reference).u, b.compute(&x, &reference).u);
+            assert!(
+                (ua - ub).abs() < 5e-3 * ua.abs().max(0.01),
+                "{x:?}: {ua} vs {ub}"
+            );
+        }
+        // From 36° the upright model overrates the cart's pull (cos φ) and its plan, run on
+        // the nonlinear pendulum, leaves it far from upright; the relinearised plan (one step
+        // of Newton's from the upright plan) ends far nearer.
+        let tilted = [0.0, 0.0, 36f64.to_radians(), 0.0];
+        let (mut a, mut b) = (linear.law(), relinearised.law());
+        let x = DVector::from_row_slice(&tilted);
+        let (ua, ub) = (a.compute(&x, &reference), b.compute(&x, &reference));
+        assert!(matches!(ub.mpc, Some(MpcMark::Solved { .. })), "{ub:?}");
+        let (end_a, end_b) = (planned_end_angle(&a, tilted), planned_end_angle(&b, tilted));
+        assert!(
+            end_a.abs() > 20f64.to_radians() && end_b.abs() < 15f64.to_radians(),
+            "the plans end at {:.1}° (upright model) and {:.1}° (relinearised); u {} vs {}",
+            end_a.to_degrees(),
+            end_b.to_degrees(),
+            ua.u,
+            ub.u
         );
     }
 

@@ -61,7 +61,7 @@ pub use linalg::{Rank, ctrb, eigenvalues, expm, obsv, rank, spectral_abscissa, s
 pub use lqr::{
     ContinuousKalman, Kalman, Lqr, dlqi, dlqr, kalman_continuous, kalman_discrete, lqi, lqr,
 };
-pub use mpc::{Mpc, MpcSpec, Solve, StateLimit};
+pub use mpc::{Mpc, MpcSpec, Solve, StageModel, StateLimit};
 pub use report::{
     DesignOptions, DesignReport, Gain, ParameterEntry, SweepRow, format_number, report,
 };

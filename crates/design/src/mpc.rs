@@ -17,6 +17,12 @@
 //! the cart's travel, the servo's acceleration as a combination of velocity and command in
 //! flight).
 //!
+//! The stages' models may also be given per solve ([`Mpc::solve_along`]): the affine models
+//! `ξ_{k+1} = Fₖ ξₖ + Gₖ uₖ + cₖ` of a nonlinear plant linearised along a trajectory, written
+//! over the program's own in the solver's constraint matrix (same sparsity: every entry of a
+//! stage's model is kept, zero or not), with the cost, the terminal cost and the limits as
+//! they are.
+//!
 //! # Solver
 //!
 //! Clarabel (interior point, pure Rust, Apache-2.0): it builds on a fresh machine with cargo
@@ -88,6 +94,10 @@ pub struct MpcSpec {
     pub slack_weight: f64,
     /// Solver iterations allowed per sample.
     pub max_iterations: u32,
+    /// Keep room in the program for models along a trajectory ([`Mpc::solve_along`]): every
+    /// entry of a stage's model, zero or not. Without it the program holds its own model's
+    /// nonzero entries alone (a smaller system to factor) and a solve along fails.
+    pub trajectory_models: bool,
 }
 
 impl MpcSpec {
@@ -121,6 +131,18 @@ pub enum Solve {
     Failed { iterations: u32 },
 }
 
+/// The model of one stage about a trajectory: `ξ⁺ = F ξ + G u + c`, the linearisation of a
+/// nonlinear stage at a point of the trajectory (see [`Mpc::solve_along`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageModel {
+    /// ∂ξ⁺/∂ξ (n × n).
+    pub f: DMatrix<f64>,
+    /// ∂ξ⁺/∂u (n × 1).
+    pub g: DMatrix<f64>,
+    /// The offset c (length n): the nonlinear stage's value at the point less `F ξ̄ + G ū`.
+    pub offset: DVector<f64>,
+}
+
 /// The program of a plant and its solver, kept from sample to sample.
 pub struct Mpc {
     spec: MpcSpec,
@@ -137,6 +159,16 @@ pub struct Mpc {
     b: Vec<f64>,
     /// Workspace: `F·ξ₀`.
     predicted: DVector<f64>,
+    /// Positions in the constraint matrix's values of every stage's model entries −Fₖ (row by
+    /// row, from the second stage on: the first stage's F acts on the data ξ₀) and −Gₖ.
+    model_entries: Vec<Vec<usize>>,
+    /// Whether the solver's constraint matrix holds a trajectory's models rather than the
+    /// program's own (restored before a solve of the program's own model).
+    along: bool,
+    /// Workspace: the constraint matrix's values.
+    values: Vec<f64>,
+    /// The inputs of the last solved program, one per stage (empty after a failure).
+    inputs: Vec<f64>,
     /// The solver once built (rebuilt after a clone).
     solver: Option<DefaultSolver<f64>>,
 }
@@ -153,6 +185,10 @@ impl Clone for Mpc {
             q: self.q.clone(),
             b: self.b.clone(),
             predicted: self.predicted.clone(),
+            model_entries: self.model_entries.clone(),
+            along: false,
+            values: self.values.clone(),
+            inputs: Vec::new(),
             solver: None,
         }
     }
@@ -177,15 +213,15 @@ fn parameter(name: &str, value: f64, expected: &str) -> DesignError {
 }
 
 /// The entries of `m` (its upper triangle when `upper`) as a sparse column matrix; exact zeros
-/// are left out (the matrices never change after construction).
-fn sparse(m: &DMatrix<f64>, upper: bool) -> CscMatrix<f64> {
+/// are left out unless `kept(i, j)` (the entries a model along a trajectory rewrites).
+fn sparse(m: &DMatrix<f64>, upper: bool, kept: impl Fn(usize, usize) -> bool) -> CscMatrix<f64> {
     let mut colptr = vec![0];
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     for j in 0..m.ncols() {
         let rows = if upper { j + 1 } else { m.nrows() };
         for i in 0..rows {
-            if m[(i, j)] != 0.0 {
+            if m[(i, j)] != 0.0 || kept(i, j) {
                 rowval.push(i);
                 nzval.push(m[(i, j)]);
             }
@@ -338,10 +374,39 @@ impl Mpc {
         a[(rows - 1, slack)] = -1.0;
         check_finite("MPC cost", &p)?;
         check_finite("MPC constraints", &a)?;
+        // Every entry of a stage's model is kept, zero or not, so that a model along a
+        // trajectory can be written over it: the rows of stage k, the columns of ξ_k and u_k.
+        let model_entry = |i: usize, j: usize| {
+            spec.trajectory_models && i < equalities && {
+                let k = i / n;
+                j == k || (k > 0 && (state(k)..state(k) + n).contains(&j))
+            }
+        };
+        let constraints = sparse(&a, false, model_entry);
+        let position = |i: usize, j: usize| {
+            let column = constraints.colptr[j]..constraints.colptr[j + 1];
+            column.start + constraints.rowval[column].partition_point(|&r| r < i)
+        };
+        let model_entries = (0..horizon)
+            .map(|k| {
+                let mut entries = Vec::with_capacity(n * (n + 1));
+                if k > 0 {
+                    for i in 0..n {
+                        entries.extend((0..n).map(|j| position(k * n + i, state(k) + j)));
+                    }
+                }
+                entries.extend((0..n).map(|i| position(k * n + i, k)));
+                entries
+            })
+            .collect();
         Ok(Mpc {
             f: f.clone(),
-            hessian: sparse(&p, true),
-            constraints: sparse(&a, false),
+            hessian: sparse(&p, true, |_, _| false),
+            values: constraints.nzval.clone(),
+            constraints,
+            model_entries,
+            along: false,
+            inputs: Vec::new(),
             rate_row,
             limit_row,
             q: {
@@ -413,6 +478,42 @@ impl Mpc {
     /// reference `reference` that ξ is the error from (its first entries; the limits hold on
     /// `ξ + reference`): the first input, or why there is none.
     pub fn solve(&mut self, xi: &DVector<f64>, u_previous: f64, reference: &[f64]) -> Solve {
+        self.solve_over(xi, u_previous, reference, None)
+    }
+
+    /// Solve as [`Mpc::solve`] with the stages' models along a trajectory instead of the
+    /// program's own (one per stage, each of the program's shape); the cost, the terminal cost
+    /// and the limits stay. Real-time iteration: one program per sample about the trajectory
+    /// the last solution predicts.
+    pub fn solve_along(
+        &mut self,
+        xi: &DVector<f64>,
+        u_previous: f64,
+        reference: &[f64],
+        stages: &[StageModel],
+    ) -> Solve {
+        self.solve_over(xi, u_previous, reference, Some(stages))
+    }
+
+    /// The inputs of the last solved program, one per stage (empty before the first solution
+    /// and after a solve that did not end in one).
+    pub fn inputs(&self) -> &[f64] {
+        &self.inputs
+    }
+
+    /// Forget the last solution ([`Mpc::inputs`] empty until the next).
+    pub fn forget(&mut self) {
+        self.inputs.clear();
+    }
+
+    fn solve_over(
+        &mut self,
+        xi: &DVector<f64>,
+        u_previous: f64,
+        reference: &[f64],
+        stages: Option<&[StageModel]>,
+    ) -> Solve {
+        self.inputs.clear();
         let horizon = self.spec.horizon;
         let n = self.f.nrows();
         if xi.len() != n
@@ -423,9 +524,42 @@ impl Mpc {
         {
             return Solve::Failed { iterations: 0 };
         }
-        // ξ₁ − G u₀ = F ξ₀.
-        self.predicted.gemv(1.0, &self.f, xi, 0.0);
-        self.b[..n].copy_from_slice(self.predicted.as_slice());
+        if let Some(stages) = stages {
+            let fits = |m: &StageModel| {
+                m.f.shape() == (n, n)
+                    && m.g.shape() == (n, 1)
+                    && m.offset.len() == n
+                    && m.f
+                        .iter()
+                        .chain(m.g.iter())
+                        .chain(m.offset.iter())
+                        .all(|v| v.is_finite())
+            };
+            if !self.spec.trajectory_models || stages.len() != horizon || !stages.iter().all(fits) {
+                return Solve::Failed { iterations: 0 };
+            }
+            // ξ₁ − G₀ u₀ = F₀ ξ₀ + c₀; ξ_{k+1} − F_k ξ_k − G_k u_k = c_k.
+            self.predicted.gemv(1.0, &stages[0].f, xi, 0.0);
+            self.predicted += &stages[0].offset;
+            self.b[..n].copy_from_slice(self.predicted.as_slice());
+            for (k, (stage, entries)) in stages.iter().zip(&self.model_entries).enumerate() {
+                if k > 0 {
+                    self.b[k * n..(k + 1) * n].copy_from_slice(stage.offset.as_slice());
+                }
+                let f = stage.f.transpose();
+                let model = if k > 0 { f.as_slice() } else { &[] };
+                for (&entry, &v) in entries.iter().zip(model.iter().chain(stage.g.iter())) {
+                    self.values[entry] = -v;
+                }
+            }
+        } else {
+            // ξ₁ − G u₀ = F ξ₀ (the later stages' rows are zero and stay so).
+            self.predicted.gemv(1.0, &self.f, xi, 0.0);
+            self.b[..n].copy_from_slice(self.predicted.as_slice());
+            if self.along {
+                self.values.copy_from_slice(&self.constraints.nzval);
+            }
+        }
         if let Some(rate) = self.spec.rate_limit {
             // u₀ − u₋₁ ≤ rate and u₋₁ − u₀ ≤ rate.
             self.b[self.rate_row] = rate + u_previous;
@@ -448,6 +582,12 @@ impl Mpc {
         let Some(solver) = self.solver.as_mut() else {
             return Solve::Failed { iterations: 0 };
         };
+        if stages.is_some() || self.along {
+            if solver.update_A(&self.values).is_err() {
+                return Solve::Failed { iterations: 0 };
+            }
+            self.along = stages.is_some();
+        }
         if solver.update_b(&self.b).is_err() {
             return Solve::Failed { iterations: 0 };
         }
@@ -457,6 +597,7 @@ impl Mpc {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let u = solver.solution.x[0];
                 if u.is_finite() {
+                    self.inputs.extend_from_slice(&solver.solution.x[..horizon]);
                     Solve::Solved { u, iterations }
                 } else {
                     Solve::Failed { iterations }
@@ -492,6 +633,7 @@ mod tests {
             limits: Vec::new(),
             slack_weight: 1e6,
             max_iterations: 50,
+            trajectory_models: false,
         }
     }
 
@@ -666,6 +808,126 @@ mod tests {
         let lqr = -(&k * &xi)[0];
         assert!(lqr.abs() > 0.7, "the LQR must ask for more: {lqr}");
         assert!((u.abs() - 0.6).abs() < 1e-6, "acceleration limit: {u}");
+    }
+
+    /// The program's own stage models, as models along a trajectory.
+    fn own_stages(f: &DMatrix<f64>, g: &DMatrix<f64>, spec: &MpcSpec) -> Vec<StageModel> {
+        spec.stage_samples()
+            .into_iter()
+            .map(|samples| {
+                let (f, g) = held(f, g, samples);
+                let offset = DVector::zeros(f.nrows());
+                StageModel { f, g, offset }
+            })
+            .collect()
+    }
+
+    fn solved(s: Solve) -> f64 {
+        match s {
+            Solve::Solved { u, .. } => u,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn along_its_own_model_a_program_solves_as_itself() {
+        let (f, g, q) = cart();
+        let blocked = MpcSpec {
+            block: 5,
+            fine_stages: 4,
+            limits: vec![StateLimit::on_state(5, 0, 0.1)],
+            trajectory_models: true,
+            ..spec(20)
+        };
+        let stages = own_stages(&f, &g, &blocked);
+        let mut mpc = Mpc::new(&f, &g, &q, 1.0, blocked).unwrap();
+        for xi in [
+            DVector::from_vec(vec![0.05, 0.0, 0.3, 0.0, 0.0]),
+            DVector::from_vec(vec![-0.08, 0.1, -0.2, 0.4, 0.3]),
+        ] {
+            let own = solved(mpc.solve(&xi, xi[4], &[0.01]));
+            let inputs = mpc.inputs().to_vec();
+            assert_eq!(inputs.len(), 20);
+            assert_eq!(inputs[0], own);
+            let along = solved(mpc.solve_along(&xi, xi[4], &[0.01], &stages));
+            assert!((along - own).abs() < 1e-7, "{along} vs {own}");
+            assert!(
+                mpc.inputs()
+                    .iter()
+                    .zip(&inputs)
+                    .all(|(a, b)| (a - b).abs() < 1e-6),
+                "every input alike"
+            );
+            // Along a model twice as strong the program asks for less, and the next solve of
+            // its own model is again its own.
+            let stronger: Vec<StageModel> = stages
+                .iter()
+                .map(|s| StageModel {
+                    g: &s.g * 2.0,
+                    ..s.clone()
+                })
+                .collect();
+            let weaker_input = solved(mpc.solve_along(&xi, xi[4], &[0.01], &stronger));
+            assert!(
+                weaker_input.abs() < 0.75 * own.abs(),
+                "{weaker_input} vs {own}"
+            );
+            let again = solved(mpc.solve(&xi, xi[4], &[0.01]));
+            assert!(
+                (again - own).abs() < 1e-9,
+                "{again} vs {own}: the model is restored"
+            );
+        }
+    }
+
+    #[test]
+    fn the_first_stages_offset_moves_the_predicted_state() {
+        let (f, g, q) = cart();
+        let along = MpcSpec {
+            trajectory_models: true,
+            ..spec(30)
+        };
+        let mut mpc = Mpc::new(&f, &g, &q, 1.0, along).unwrap();
+        let mut stages = own_stages(&f, &g, mpc.spec());
+        let xi = DVector::from_vec(vec![0.02, 0.0, 0.1, 0.0, 0.0]);
+        let delta = DVector::from_vec(vec![0.0, 0.05, -0.04, 0.1, 0.0]);
+        stages[0].offset = &f * &delta;
+        let along = solved(mpc.solve_along(&xi, 0.0, &[], &stages));
+        let shifted = solved(mpc.solve(&(&xi + &delta), 0.0, &[]));
+        assert!((along - shifted).abs() < 1e-7, "{along} vs {shifted}");
+        assert!((shifted - solved(mpc.solve(&xi, 0.0, &[]))).abs() > 1e-3);
+    }
+
+    #[test]
+    fn stage_models_of_the_wrong_shape_or_count_fail() {
+        let (f, g, q) = cart();
+        let along = MpcSpec {
+            trajectory_models: true,
+            ..spec(10)
+        };
+        let mut plain = Mpc::new(&f, &g, &q, 1.0, spec(10)).unwrap();
+        let mut mpc = Mpc::new(&f, &g, &q, 1.0, along).unwrap();
+        let stages = own_stages(&f, &g, mpc.spec());
+        let xi = DVector::from_vec(vec![0.02, 0.0, 0.1, 0.0, 0.0]);
+        assert_eq!(
+            plain.solve_along(&xi, 0.0, &[], &stages),
+            Solve::Failed { iterations: 0 },
+            "a program without room for them takes no models"
+        );
+        let mut nan = stages.clone();
+        nan[3].offset[1] = f64::NAN;
+        let mut narrow = stages.clone();
+        narrow[9].g = DMatrix::zeros(4, 1);
+        for bad in [&stages[..9], &nan[..], &narrow[..]] {
+            assert_eq!(
+                mpc.solve_along(&xi, 0.0, &[], bad),
+                Solve::Failed { iterations: 0 }
+            );
+            assert!(mpc.inputs().is_empty());
+        }
+        assert!(mpc.solve_along(&xi, 0.0, &[], &stages) != Solve::Failed { iterations: 0 });
+        mpc.forget();
+        assert!(mpc.inputs().is_empty());
     }
 
     #[test]

@@ -510,6 +510,10 @@ pub struct MpcConfig {
     /// (gravity scaled by sin φ₀/φ₀, the cart's acceleration by cos φ₀); each cycle solves the
     /// program of the angle nearest the estimate's |φ|. Empty: upright alone.
     pub schedule_deg: Vec<f64>,
+    /// Linearise the plant's nonlinear model (the one `controller.nonlinear_prediction`
+    /// predicts with) along the trajectory the last solution predicts, every cycle, instead of
+    /// about upright once (real-time iteration; not with `schedule_deg`).
+    pub relinearise: bool,
     /// Solver iterations allowed per cycle (the compute budget); a solve that needs more falls
     /// back to the LQR command for that cycle.
     pub max_iterations: u32,
@@ -533,6 +537,7 @@ impl Default for MpcConfig {
             fine_stages: 10,
             servo_limits: false,
             schedule_deg: Vec::new(),
+            relinearise: false,
             max_iterations: 50,
             rate_limit_per_s: None,
             position_limit: None,
@@ -1234,6 +1239,11 @@ impl Config {
                 "controller.mpc.schedule_deg: {d}: every angle must be above 0° and below 80°"
             );
         }
+        ensure!(
+            !m.relinearise || m.schedule_deg.is_empty(),
+            "controller.mpc.relinearise and controller.mpc.schedule_deg: choose one (a model \
+             along the trajectory, or models about fixed angles)"
+        );
         for (name, v) in [
             ("controller.mpc.rate_limit_per_s", m.rate_limit_per_s),
             ("controller.mpc.position_limit", m.position_limit),
@@ -1474,6 +1484,10 @@ mod test {
                 "controller.mpc.rate_limit_per_s = -1",
             ),
             ("position_limit = 0.0", "controller.mpc.position_limit = 0"),
+            (
+                "relinearise = true\nschedule_deg = [20.0]",
+                "controller.mpc.relinearise and controller.mpc.schedule_deg",
+            ),
         ] {
             let err = Config::from_toml_str(&format!("[controller.mpc]\n{toml}\n")).unwrap_err();
             assert!(err.0.contains(named), "{toml}: {err}");

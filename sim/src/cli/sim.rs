@@ -51,6 +51,10 @@ pub struct Args {
     /// Integral action on the position (LQI).
     #[arg(long)]
     pub integral: bool,
+    /// The MPC linearises the plant's nonlinear model along its predicted trajectory every
+    /// cycle (`controller.mpc.relinearise`).
+    #[arg(long)]
+    pub relinearise: bool,
     /// Balancing law: `lqr` or `mpc` (constrained, `[controller.mpc]`).
     #[arg(long, value_parser = ["lqr", "mpc"])]
     pub law: Option<String>,
@@ -158,6 +162,7 @@ pub fn apply(args: &Args, config: &mut rig::Config) -> Result<(), Failure> {
         _ => {}
     }
     config.controller.nonlinear_prediction |= args.nonlinear_prediction;
+    config.controller.mpc.relinearise |= args.relinearise;
     if args.integral {
         config.controller.integral = true;
     }

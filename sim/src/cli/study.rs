@@ -134,6 +134,10 @@ pub struct RoaArgs {
     /// (`controller.mpc.schedule_deg`).
     #[arg(long, value_name = "DEG,DEG,…", value_delimiter = ',')]
     pub schedule: Option<Vec<f64>>,
+    /// MPC linearises the plant's nonlinear model along its predicted trajectory every cycle
+    /// (`controller.mpc.relinearise`).
+    #[arg(long)]
+    pub relinearise: bool,
     /// Estimator of every run: `kalman` or `fd` (finite differences); default:
     /// `controller.estimator`.
     #[arg(long, value_parser = ["kalman", "fd"])]
@@ -452,6 +456,7 @@ fn roa(args: RoaArgs) -> Result<String, Failure> {
         mpc.position_limit = Some(l);
     }
     mpc.servo_limits |= args.servo_limits;
+    mpc.relinearise |= args.relinearise;
     if let Some(angles) = &args.schedule {
         mpc.schedule_deg = angles.clone();
     }
