@@ -247,15 +247,16 @@ impl Predictive {
             return Solve::Failed { iterations: 0 };
         };
         let stages = r.stage_samples.len();
+        let fresh = mpc.inputs().len() != stages;
         let mut spent = 0;
-        if mpc.inputs().len() != stages {
+        if fresh {
             match mpc.solve(&self.xi, u_previous, reference.as_slice()) {
                 Solve::Solved { iterations, .. } => spent = iterations,
                 other => return other,
             }
         }
         r.inputs.clear();
-        if spent > 0 {
+        if fresh {
             // This cycle's own solution.
             r.inputs.extend_from_slice(mpc.inputs());
         } else {
