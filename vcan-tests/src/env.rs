@@ -12,11 +12,13 @@ pub const IN_VM_VAR: &str = "VCAN_IN_VM";
 
 /// The share of control cycles a test may find incomplete (an encoder frame or the command
 /// later than the next SYNC) inside the VM, where the guest stalls for tens of milliseconds
-/// now and then: 1 % (runs of the timing test there have seen 5 to 9 of about 1500). Zero
-/// elsewhere: on a machine that is not emulated every cycle is complete.
+/// now and then: 3 % (runs of the timing test there have seen 5 to 9 of about 1500 at 10 ms on
+/// a fast host, 14 of 754 at 20 ms and 6 of 385 at 40 ms on a host a fifth of whose CPU time
+/// the machine under it took). Zero elsewhere: on a machine that is not emulated every cycle
+/// is complete.
 pub fn incomplete_cycle_share() -> f64 {
     if std::env::var_os(IN_VM_VAR).is_some() {
-        0.01
+        0.03
     } else {
         0.0
     }

@@ -1,5 +1,6 @@
-//! Bad input on the live bus. cangen floods vcan0 for 5 s with random IDs, lengths
-//! and data, and a burst of the rig's own COB-IDs with wrong lengths goes out meanwhile: no
+//! Bad input on the live bus. cangen floods vcan0 with random IDs, lengths and data for 5 s
+//! and at least 2000 foreign frames, and a burst of the rig's own COB-IDs with wrong lengths goes
+//! out meanwhile: no
 //! program dies, the pendulum stays up or is safe-stopped with a logged reason, and the programs
 //! report how many frames they ignored.
 
@@ -15,6 +16,10 @@ use vcan_tests::rig::{self, ALL, CONTROLLER, DRIVE, ENCODERS, Rig, RigSpec};
 use crate::util::{assert_exit, tail};
 
 const FLOOD: Duration = Duration::from_secs(5);
+/// The flood goes on past [`FLOOD`] until the log holds this many foreign frames (a slow guest
+/// runs cangen slower), at most [`FLOOD_MAX`].
+const FLOOD_FRAMES: usize = 2000;
+const FLOOD_MAX: Duration = Duration::from_secs(30);
 
 /// The rig's COB-IDs with lengths their messages never have.
 fn wrong_lengths(node: u8) -> Vec<(u16, usize)> {
@@ -84,6 +89,19 @@ vcan_test!(
         }
         let left = (flood_from + FLOOD).saturating_sub(rig::wall_now());
         rig.hold(left, &[DRIVE, ENCODERS]);
+        let rig_ids = rig_ids(&nodes);
+        let foreign_since = |log: &vcan_tests::candump::Log, until: Duration| {
+            log.records
+                .iter()
+                .filter(|r| r.time >= flood_from && r.time < until)
+                .filter(|r| r.standard_id().is_none_or(|id| !rig_ids.contains(&id)))
+                .count()
+        };
+        while foreign_since(&rig.control.snapshot(), Duration::MAX) < FLOOD_FRAMES
+            && rig::wall_now() < flood_from + FLOOD_MAX
+        {
+            rig.hold(Duration::from_millis(500), &[DRIVE, ENCODERS]);
+        }
         for generator in &mut generators {
             generator.assert_running("flooding");
             generator.stop(Duration::from_secs(5));
@@ -96,24 +114,13 @@ vcan_test!(
         let control = &recording.control;
 
         // The flood really was on the bus.
-        let mut rig_ids = vec![NMT, SYNC, nodes.drive_tpdo1(), nodes.drive_tpdo1() + 0x100];
-        rig_ids.extend([nodes.drive_rpdo1(), heartbeat_id(127)]);
-        rig_ids.extend(nodes.encoder_tpdos());
-        for node in nodes.all() {
-            rig_ids.extend([heartbeat_id(node), 0x080 + u16::from(node)]);
-            rig_ids.extend([0x580 + u16::from(node), 0x600 + u16::from(node)]);
-        }
-        let foreign = control
-            .records
-            .iter()
-            .filter(|r| r.time >= flood_from && r.time < flood_until)
-            .filter(|r| r.standard_id().is_none_or(|id| !rig_ids.contains(&id)))
-            .count();
+        let foreign = foreign_since(control, flood_until);
         eprintln!(
-            "[bad_input] {foreign} frames during the flood, {burst} wrong-length frames sent"
+            "[bad_input] {foreign} frames during the {:.1} s flood, {burst} wrong-length frames sent",
+            (flood_until - flood_from).as_secs_f64()
         );
         assert!(
-            foreign > 2000,
+            foreign >= FLOOD_FRAMES,
             "only {foreign} foreign frames during the flood"
         );
 
@@ -173,3 +180,15 @@ vcan_test!(
         }
     }
 );
+
+/// Every COB-ID of the rig's own nodes and messages.
+fn rig_ids(nodes: &vcan_tests::canopen::Nodes) -> Vec<u16> {
+    let mut ids = vec![NMT, SYNC, nodes.drive_tpdo1(), nodes.drive_tpdo1() + 0x100];
+    ids.extend([nodes.drive_rpdo1(), heartbeat_id(127)]);
+    ids.extend(nodes.encoder_tpdos());
+    for node in nodes.all() {
+        ids.extend([heartbeat_id(node), 0x080 + u16::from(node)]);
+        ids.extend([0x580 + u16::from(node), 0x600 + u16::from(node)]);
+    }
+    ids
+}

@@ -35,11 +35,14 @@ vcan_test!(
 
 // The constrained predictive law (`controller.law = "mpc"`, `[controller.mpc]` as configured)
 // balances the same step; the controller's lines about the law, with its wall-clock solve times
-// per cycle, are printed for the record.
+// per cycle, are printed for the record. At Ts = 40 ms with 5 stages: the emulated CPU's floating
+// point is slow (a 10-stage solve that takes 1 ms on the host took 29–66 ms in the guest; 5
+// stages take 0.4 ms on the host), and a command must reach the drive before the next SYNC.
 vcan_test!(mpc_balances_30_s_upright_then_follows_a_0_1_m_step, |dir| {
     balance_and_step(
         dir,
-        "[controller]\nlaw = \"mpc\"\n[controller.mpc]\nhorizon = 10\n",
+        "[timing]\nsample_period_s = 0.04\n[drive]\nplant_state_every = 40\n\
+         [controller]\nlaw = \"mpc\"\n[controller.mpc]\nhorizon = 5\n",
     );
 });
 
@@ -65,7 +68,7 @@ fn balance_and_step(dir: &vcan_tests::TestDir, extra: &str) {
     let recording = rig.stop();
 
     let enabled = rig::enabled_at(&recording.control, &nodes).expect("operation enabled");
-    let states = truth_between(&recording.plant, enabled, stopped_at, 1000);
+    let states = truth_between(&recording, enabled, stopped_at);
     let start_m = states[0].cart_m();
     assert_peak_angle("balance", &states, t0, ANGLE_LIMIT_DEG);
 

@@ -51,7 +51,9 @@ vcan_test!(
                 .find(|r| heartbeat_state(r) == Some(nmt_state::OPERATIONAL))
                 .unwrap_or_else(|| panic!("node {node} never reported operational ({id:03X}#05)"));
             assert!(operational.time > start.time);
-            // Heartbeats keep coming at the producer period (100 ms): at least one per 250 ms.
+            // Heartbeats keep coming at the producer period (100 ms): never a gap the
+            // consumers would take for a lost node (the heartbeat consumer time).
+            let consumer = recording.timing().heartbeat_timeout;
             let beats: Vec<_> = log
                 .with_id(id)
                 .filter(|r| r.time > operational.time)
@@ -59,7 +61,7 @@ vcan_test!(
             for pair in beats.windows(2) {
                 let gap = pair[1].time - pair[0].time;
                 assert!(
-                    gap < Duration::from_millis(250),
+                    gap < consumer,
                     "node {node}: {gap:?} between heartbeats\n{}",
                     around(log, pair[0].time, Duration::from_millis(300))
                 );
@@ -93,9 +95,11 @@ vcan_test!(
             states.contains(&0x27),
             "drive never operation enabled: {states:x?}"
         );
+        let ts = recording.timing().ts;
         assert!(
-            log.count(SYNC) > 100,
-            "fewer than 100 SYNCs in 2 s of operation"
+            log.count(SYNC) as f64 > 0.5 * 2.0 / ts.as_secs_f64(),
+            "{} SYNCs in 2 s of operation at Ts = {ts:?}",
+            log.count(SYNC)
         );
 
         // The plant link carries only ground truth.

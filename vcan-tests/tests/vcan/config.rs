@@ -12,7 +12,7 @@ use vcan_tests::iface;
 use vcan_tests::process::run_ok;
 use vcan_tests::rig::{ALL, Rig, RigSpec};
 
-use crate::util::assert_exit;
+use crate::util::{assert_exit, states_published};
 
 /// vcan interfaces made for one test, removed when it ends (pass or fail).
 struct ExtraIfaces(Vec<String>);
@@ -103,9 +103,12 @@ vcan_test!(interfaces_and_node_ids_come_from_the_config_file, |dir| {
     ] {
         assert_eq!(log.count(id), 0, "a default COB-ID {id:03X} on {control}");
     }
+    // The 2 s held, at least half of what the drive publishes in them.
+    let published = states_published(&recording, Duration::from_secs(2));
     assert!(
-        recording.plant.records.len() > 100,
-        "no ground truth on {plant_link}"
+        recording.plant.records.len() as f64 >= 0.5 * published,
+        "{} frames of ground truth on {plant_link}, where the drive publishes {published:.0} in 2 s",
+        recording.plant.records.len()
     );
     for name in ALL {
         assert_exit(&recording, name, 0);

@@ -10,7 +10,7 @@ use vcan_tests::canopen::{
 use vcan_tests::configs;
 use vcan_tests::rig::{self, ALL, CONTROLLER, DRIVE, ENCODERS, Rig, RigSpec};
 
-use crate::util::{around, assert_exit, secs, tail};
+use crate::util::{around, assert_exit, secs, states_published, tail};
 
 /// What the VM's loose scheduling may add to a deadline measured on kernel timestamps.
 const VM_SLACK: Duration = Duration::from_millis(100);
@@ -139,7 +139,7 @@ vcan_test!(
 );
 
 vcan_test!(
-    killing_the_encoder_emulator_safe_stops_the_controller_within_3_periods,
+    killing_the_encoder_emulator_safe_stops_the_controller_once_its_data_is_stale,
     |dir| {
         let mut rig = Rig::start(dir, RigSpec::default());
         let nodes = rig.spec.nodes;
@@ -160,8 +160,8 @@ vcan_test!(
             .map(|r| r.time)
             .max()
             .expect("encoder TPDOs");
-        // Stale for more than 2 cycles: the command of the third cycle after the last encoder data
-        // is already the safe stop's.
+        // Stale for more than `stale_cycles` cycles (2 by default): the command of the cycle after
+        // those is already the safe stop's.
         let syncs: Vec<_> = control
             .with_id(SYNC)
             .filter(|r| r.time > last_encoder)
@@ -174,9 +174,10 @@ vcan_test!(
                     around(control, last_encoder, 5 * ts)
                 )
             });
+        let stale = recording.config.controller.stale_cycles;
         let bound = syncs
-            .get(2)
-            .map_or(last_encoder + 3 * ts, |&third| third + ts);
+            .get(stale as usize)
+            .map_or(last_encoder + (stale + 1) * ts, |&sync| sync + ts);
         eprintln!(
             "[faults] safe stop {:.1} ms after the last encoder frame ({} SYNCs after it)",
             secs(last_encoder, stop) * 1e3,
@@ -196,8 +197,9 @@ vcan_test!(
         );
         assert!(
             stop <= bound + VM_SLACK,
-            "safe stop {:.1} ms after the last encoder frame, later than 3 periods\n{}",
+            "safe stop {:.1} ms after the last encoder frame, later than {} periods\n{}",
             secs(last_encoder, stop) * 1e3,
+            stale + 1,
             around(control, last_encoder, 6 * ts)
         );
         let drive_left_enabled = control
@@ -402,14 +404,20 @@ vcan_test!(
             tail(&output, 20)
         );
         // Balancing after the re-enable: the new drive's pendulum stays up.
+        let since = enabled_again + Duration::from_millis(500);
         let states: Vec<_> = truth(&recording.plant)
             .into_iter()
-            .filter(|t| t.time > enabled_again + Duration::from_millis(500))
+            .filter(|t| t.time > since)
             .collect();
+        let span = states
+            .last()
+            .map_or(Duration::ZERO, |t| t.time.saturating_sub(since));
         assert!(
-            states.len() > 100,
-            "only {} plant states after the re-enable",
-            states.len()
+            span > Duration::from_secs(2)
+                && states.len() as f64 >= 0.5 * states_published(&recording, span),
+            "only {} plant states over {:.2} s after the re-enable",
+            states.len(),
+            span.as_secs_f64()
         );
         let worst = states
             .iter()

@@ -11,7 +11,7 @@ use vcan_tests::gateway::Gateway;
 use vcan_tests::process::run_ok;
 use vcan_tests::rig::{self, ALL, CONTROLLER, Rig, RigSpec};
 
-use crate::util::{assert_peak_angle, truth_between};
+use crate::util::{assert_peak_angle, secs, truth_between};
 
 const BALANCE: Duration = Duration::from_secs(10);
 const ANGLE_LIMIT_DEG: f64 = 5.0;
@@ -37,7 +37,8 @@ vcan_test!(
         let sides = format!("{bus},{}", gateway.near);
         drop(gateway);
 
-        let states = truth_between(&recording.plant, enabled, stopped_at, 500);
+        let states = truth_between(&recording, enabled, stopped_at);
+        let cycles = secs(enabled, stopped_at) / recording.timing().ts.as_secs_f64();
         assert_peak_angle("gateway", &states, enabled, ANGLE_LIMIT_DEG);
 
         // One log per side over the balancing run, as a candump on each side writes them;
@@ -80,13 +81,15 @@ vcan_test!(
                 count("forwarded"),
                 count("not_forwarded"),
             );
-            // Controller → bus carries SYNC, the command and its heartbeat (> 500 frames in
-            // 10 s); bus → controller every node's frames (> 1000).
-            let least = if d["from"].as_str() == Some(bus.as_str()) {
-                1000
+            // Controller → bus carries SYNC and the command every cycle (and its heartbeat);
+            // bus → controller both encoders' and the drive's TPDOs (and three heartbeats):
+            // at least half of that.
+            let per_cycle = if d["from"].as_str() == Some(bus.as_str()) {
+                3.0
             } else {
-                500
+                2.0
             };
+            let least = (0.5 * per_cycle * cycles) as u64;
             assert!(count("forwarded") > least, "{d}");
             // Only a frame whose copy fell on the other side of the window's edges may lack it.
             assert!(

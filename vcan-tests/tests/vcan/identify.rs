@@ -90,13 +90,12 @@ vcan_test!(
     |dir| {
         let base = base_profile();
         // 1. The experiment: the emulators run the truth with the pendulum hanging.
-        // The drive publishes the true state at the physics rate here, whatever the VM's
-        // profile says: the encoders extrapolate a state published every tenth step with its
-        // velocity, which lags the servo's accelerations by up to 10 ms and reads as dead time
-        // (17.8 ms where the rig has 10) taken from T (21.1 ms where the rig has 25).
-        let hanging = format!(
-            "{TRUTH}\n[scenario]\ninitial_angle_deg = 180.0\n[drive]\nplant_state_every = 1\n"
-        );
+        // The drive publishes the true state as the suite's profile says. In the VM that is once
+        // per cycle, timed 2–3 ms before each SYNC and read to second order, as in the overlay
+        // run. (Published at the physics rate there, the plant link's 1000 frames a second
+        // loaded the emulated guest so much that the fit came out T = 44 ms, K = 0.90 where the
+        // rig has 25 ms and 0.8.)
+        let hanging = format!("{TRUTH}\n[scenario]\ninitial_angle_deg = 180.0\n");
         let mut rig = Rig::new(
             dir,
             RigSpec {
@@ -224,7 +223,7 @@ fn balance_with_the_overlay(identified: &std::path::Path) {
     );
 
     let enabled = rig::enabled_at(&recording.control, &nodes).expect("operation enabled");
-    let states = truth_between(&recording.plant, enabled, stopped_at, 100);
+    let states = truth_between(&recording, enabled, stopped_at);
     let start_m = states[0].cart_m();
     assert_peak_angle("identify overlay run", &states, enabled, ANGLE_LIMIT_DEG);
     assert_final_cart(

@@ -197,7 +197,11 @@ vcan_test!(
             .filter(|r| r.time > enabled)
             .filter(|r| DriveCommand::decode(r).is_some())
             .count();
-        assert!(commands > 400, "{commands} drive commands after enabling");
+        assert!(
+            syncs as f64 > 0.5 * 5.0 / recording.timing().ts.as_secs_f64()
+                && commands * 10 >= syncs * 9,
+            "{commands} drive commands for {syncs} SYNCs after enabling"
+        );
         eprintln!("{commands} drive commands in the catalogue's layout after enabling");
     }
 );

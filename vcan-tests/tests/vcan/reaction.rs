@@ -87,10 +87,15 @@ impl Usage {
     }
 }
 
-/// A process's use between two samples, per cycle of the loop (10 ms): (CPU µs, switches).
-fn per_cycle(from: Option<(Usage, Instant)>, to: Option<(Usage, Instant)>) -> Option<(f64, f64)> {
+/// A process's use between two samples, per cycle of the loop (period `ts`): (CPU µs,
+/// switches).
+fn per_cycle(
+    ts: Duration,
+    from: Option<(Usage, Instant)>,
+    to: Option<(Usage, Instant)>,
+) -> Option<(f64, f64)> {
     let ((a, t0), (b, t1)) = (from?, to?);
-    let cycles = (t1 - t0).as_secs_f64() / 0.010;
+    let cycles = (t1 - t0).as_secs_f64() / ts.as_secs_f64();
     (cycles >= 100.0).then(|| {
         (
             (b.cpu.saturating_sub(a.cpu)).as_secs_f64() * 1e6 / cycles,
@@ -140,7 +145,7 @@ fn controller_window(
             eprintln!("[reaction]   {line}");
         }
     }
-    (from, to, per_cycle(first, last))
+    (from, to, per_cycle(rig.timing().ts, first, last))
 }
 
 /// A fresh plant, upright: the pendulum fell when the last loop stopped.
@@ -160,7 +165,13 @@ struct Figures {
 /// Cycles in `[from, to)`: the reaction from the later of the two encoder frames after each
 /// SYNC to the first command after it (before the next SYNC), and each SYNC interval's
 /// distance from the period.
-fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Duration) -> Figures {
+fn figures(
+    log: &Log,
+    nodes: &vcan_tests::canopen::Nodes,
+    ts: Duration,
+    from: Duration,
+    to: Duration,
+) -> Figures {
     let window: Vec<_> = log
         .records
         .iter()
@@ -170,7 +181,7 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
         .filter(|&i| window[i].id as u16 == SYNC)
         .collect();
     let mut out = Figures::default();
-    let ts = 10_000.0;
+    let ts = ts.as_secs_f64() * 1e6;
     for pair in syncs.windows(2) {
         let (a, b) = (pair[0], pair[1]);
         // In f64: a frame stamped before the one logged ahead of it must not panic.
@@ -199,7 +210,7 @@ fn figures(log: &Log, nodes: &vcan_tests::canopen::Nodes, from: Duration, to: Du
 
 /// Run the floor loop to its end; its output, and its use of the CPU per cycle over all but
 /// its first and last second.
-fn floor_run(mut floor: Command) -> (String, Option<(f64, f64)>) {
+fn floor_run(ts: Duration, mut floor: Command) -> (String, Option<(f64, f64)>) {
     let mut child = floor
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -222,7 +233,7 @@ fn floor_run(mut floor: Command) -> (String, Option<(f64, f64)>) {
     );
     (
         String::from_utf8_lossy(&output.stdout).into_owned(),
-        per_cycle(first, last),
+        per_cycle(ts, first, last),
     )
 }
 
@@ -233,6 +244,7 @@ vcan_test!(
         rig.start_drive();
         rig.start_encoders();
         let nodes = rig.spec.nodes;
+        let ts = rig.timing().ts;
         // (loop, round, window, whether it must have run the whole window)
         let mut windows = Vec::new();
         for round in 0..ROUNDS {
@@ -246,8 +258,9 @@ vcan_test!(
             let mut floor = program("floor-loop");
             floor.args(["--iface", &rig.spec.control, "--seconds"]);
             floor.arg(RUN.as_secs_f64().to_string());
+            floor.args(["--period-ms", &ts.as_millis().to_string()]);
             let from = rig::wall_now() + Duration::from_millis(500);
-            let (out, usage) = floor_run(floor);
+            let (out, usage) = floor_run(ts, floor);
             let to = rig::wall_now();
             eprintln!("[reaction] round {round}: {}", out.trim());
             windows.push((FLOOR_LOOP, round, from, to, true, usage));
@@ -268,7 +281,7 @@ vcan_test!(
         let recording = rig.stop();
         let mut by_loop: std::collections::BTreeMap<&str, Figures> = Default::default();
         for (name, round, from, to, must_run, usage) in windows {
-            let f = figures(&recording.control, &nodes, from, to);
+            let f = figures(&recording.control, &nodes, ts, from, to);
             eprintln!(
                 "[reaction] round {round} {name}: {} cycles with a reaction, {} SYNC intervals; \
                  per cycle: {}",
@@ -282,7 +295,7 @@ vcan_test!(
                 )
             );
             assert!(
-                !must_run || f.reaction.len() > 100,
+                !must_run || f.reaction.len() as f64 > 0.1 * RUN.as_secs_f64() / ts.as_secs_f64(),
                 "{name} round {round}: only {} cycles measured",
                 f.reaction.len()
             );

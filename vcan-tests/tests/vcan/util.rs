@@ -58,17 +58,31 @@ pub fn secs(from: Duration, to: Duration) -> f64 {
     to.as_secs_f64() - from.as_secs_f64()
 }
 
-/// The plant link's ground truth in `[from, to)`; at least `min` states.
+/// The plant link's ground truth in `[from, to)`: at least half the states the drive publishes
+/// in that span at its configured rate (`drive.physics_rate_hz / drive.plant_state_every`).
 ///
 /// # Panics
-/// Fewer states than `min`.
-pub fn truth_between(plant: &Log, from: Duration, to: Duration, min: usize) -> Vec<TruthSample> {
-    let states: Vec<_> = truth(plant)
+/// Fewer states than that.
+pub fn truth_between(recording: &Recording, from: Duration, to: Duration) -> Vec<TruthSample> {
+    let states: Vec<_> = truth(&recording.plant)
         .into_iter()
         .filter(|t| t.time >= from && t.time < to)
         .collect();
-    assert!(states.len() >= min, "only {} plant states", states.len());
+    let expected = states_published(recording, to.saturating_sub(from));
+    assert!(
+        states.len() as f64 >= 0.5 * expected,
+        "only {} plant states in {:.1} s, where the drive publishes {expected:.0}",
+        states.len(),
+        secs(from, to)
+    );
     states
+}
+
+/// How many true states the drive publishes on the plant link in `span` at its configured rate
+/// (`drive.physics_rate_hz / drive.plant_state_every`).
+pub fn states_published(recording: &Recording, span: Duration) -> f64 {
+    let drive = &recording.config.drive;
+    span.as_secs_f64() * drive.physics_rate_hz / f64::from(drive.plant_state_every.max(1))
 }
 
 /// Print the largest |angle| of `states` (times from `t0`) under `tag` and panic beyond
