@@ -1,8 +1,7 @@
 //! Bad input on the live bus. cangen floods vcan0 with random IDs, lengths and data for 5 s
-//! and at least 2000 foreign frames, and a burst of the rig's own COB-IDs with wrong lengths goes
-//! out meanwhile: no
-//! program dies, the pendulum stays up or is safe-stopped with a logged reason, and the programs
-//! report how many frames they ignored.
+//! and at least 2000 foreign frames, and a burst of the rig's own COB-IDs with wrong lengths
+//! goes out meanwhile: no program dies, the pendulum stays up or is safe-stopped with a logged
+//! reason, and the programs report how many frames they ignored.
 
 use std::process::Command;
 use std::time::Duration;
