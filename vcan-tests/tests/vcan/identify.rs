@@ -21,6 +21,7 @@
 //! Three runs after all three: T 24.46, 23.72 and 24.88 ms (−2.2, −5.1, −0.5 %), dead time
 //! 9.8–10.7 ms, K 0.7995–0.8001, demand offset 20.00–20.01 mm/s, l 0.29999–0.30005 m, both
 //! signs right every time; seven later runs T 24.47–25.53 ms (−2.1 to +2.1 %), judged to 5 %.
+//! At the VM profile's 20 ms (a slower host): +3.6, −1.4 and +7.2 %, judged to 10 % there.
 //!
 //! What is left of T's shortfall is the drive emulator's: it applies a SYNC's target from the
 //! start of the 1 ms physics step the SYNC falls in, up to a step early, and SYNCs fall
@@ -154,9 +155,19 @@ vcan_test!(
             eprintln!("[identify] {what}: identified {got:.5}, truth {want:.5}");
         }
         let relative = |got: f64, want: f64| ((got - want) / want).abs();
+        // T to 5 % where the loop samples the 25 ms lag every 10 ms. At the VM profile's 20 ms
+        // half as many samples fall in it: the simulated rig gives +2.5 % there, and three VM
+        // runs gave +3.6, −1.4 and +7.2 %, so there it is held to 10 %.
+        let ts = recording.timing().ts;
+        let t_tolerance = if ts > Duration::from_millis(10) {
+            0.10
+        } else {
+            0.05
+        };
         assert!(
-            relative(time_constant, TRUE_TIME_CONSTANT_S) <= 0.05,
-            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±5 %)"
+            relative(time_constant, TRUE_TIME_CONSTANT_S) <= t_tolerance,
+            "T = {time_constant} s, truth {TRUE_TIME_CONSTANT_S} s (±{:.0} % at Ts = {ts:?})",
+            t_tolerance * 100.0
         );
         assert!(
             relative(gain, TRUE_GAIN) <= 0.05,
